@@ -1,0 +1,57 @@
+//! `swarm`: the command-line front end of the formation swarm.
+//!
+//! Thin by design: it parses arguments, reads inputs, calls the library crates and
+//! prints. Every computation lives in `crates/`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cmd;
+
+#[derive(Parser)]
+#[command(name = "swarm", version, about = "Formation control of quadrotor teams that split and merge")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// One agent's goal-directed obstacle-free convex region (thesis 4-2), as JSON.
+    Region {
+        /// The agent's problem as JSON (see configs/examples/region-*.json).
+        #[arg(long)]
+        input: PathBuf,
+    },
+    /// A team's optimal formation and slot assignment (thesis 4-4, 4-5-1), as JSON.
+    Formation {
+        /// The team's problem as JSON (see configs/examples/formation-*.json).
+        #[arg(long)]
+        input: PathBuf,
+    },
+    /// Medians of the hot paths in microseconds, measured in-process.
+    Bench {
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Region { input } => cmd::region::run(&input),
+        Command::Formation { input } => cmd::formation::run(&input),
+        Command::Bench { json } => cmd::bench::run(json),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line naming the problem: the chain of contexts, outermost first.
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
