@@ -1,6 +1,6 @@
 use serde::{Deserialize, Serialize};
 
-use crate::{ConvexPolytope3, GeomError, Vec3};
+use crate::{ConvexPolytope3, GeomError, HPolytope, Vec3, minkowski_sum};
 
 /// Sides of the polygon that replaces the robot's circular cross-section by default.
 pub const DEFAULT_POLYGON_SIDES: usize = 8;
@@ -71,7 +71,9 @@ pub fn dilate(
 /// (vertex radius `r_d / cos(pi / sides)`) and whose height is `2 h_d` contains `A_d(0)`,
 /// and the Minkowski sum is monotone, so `O ⊕ prism ⊇ O ⊕ A_d(0)`. For convex
 /// polytopes `conv(V_O) ⊕ conv(V_prism) = conv(V_O + V_prism)`, the hull of all pairwise
-/// vertex sums, which is what is built here. The excess is bounded: every vertex of the
+/// vertex sums. It is built by [`minkowski_sum`] from the facets and edges of both, not
+/// by a generic hull of those sums: they are highly coplanar (each side of the prism
+/// meets whole faces and edges of the obstacle), where quickhull is fragile. The excess is bounded: every vertex of the
 /// result lies within `sqrt((r_d / cos(pi/sides))^2 + h_d^2)` of the obstacle, and the
 /// horizontal over-approximation is at most `r_d (1 / cos(pi / sides) - 1)` (8.2 % of
 /// `r_d` for an octagon).
@@ -104,12 +106,32 @@ pub fn dilate_with_sides(
             min: 3.0,
         });
     }
-    let prism = circumscribed_prism(robot.scaled(alpha_d), sides);
-    let mut sums = Vec::with_capacity(obstacle.vertices().len() * prism.len());
-    for o in obstacle.vertices() {
-        sums.extend(prism.iter().map(|q| o + q));
+    let prism = prism_polytope(robot.scaled(alpha_d), sides);
+    minkowski_sum(obstacle, &prism)
+}
+
+/// The prism of [`circumscribed_prism`] with its faces written down directly (side `k`
+/// between vertex columns `k` and `k + 1` faces the angle `(k + 1) step`, plus top and
+/// bottom), so that no hull computation is needed. Offsets are support values of the
+/// vertices, the invariant of [`ConvexPolytope3`].
+fn prism_polytope(shape: RobotShape, sides: usize) -> ConvexPolytope3 {
+    let vertices = circumscribed_prism(shape, sides);
+    let step = std::f64::consts::TAU / sides as f64;
+    let normals = (0..sides)
+        .map(|k| {
+            let (s, c) = (k as f64 * step).sin_cos();
+            Vec3::new(c, s, 0.0)
+        })
+        .chain([Vec3::z(), -Vec3::z()]);
+    let mut hpolytope = HPolytope::with_capacity(sides + 2);
+    for n in normals {
+        let support = vertices
+            .iter()
+            .map(|v| n.dot(v))
+            .fold(f64::NEG_INFINITY, f64::max);
+        hpolytope.push_unit(n, support);
     }
-    ConvexPolytope3::from_vertices(&sums)
+    ConvexPolytope3::from_parts(vertices, hpolytope)
 }
 
 /// The vertices of the prism over the regular `sides`-gon circumscribing the circle of

@@ -15,6 +15,7 @@ mod error;
 mod hpolytope;
 mod lifting;
 mod min_norm;
+mod minkowski;
 mod polytope3;
 #[cfg(test)]
 mod test_support;
@@ -28,6 +29,7 @@ pub use error::GeomError;
 pub use hpolytope::HPolytope;
 pub use lifting::LiftedObstacle;
 pub use min_norm::{MinNormPoint, MinNormSettings, MinNormWorkspace, min_norm_point};
+pub use minkowski::{minkowski_sum, minkowski_sum_segment};
 pub use polytope3::ConvexPolytope3;
 
 /// Points and vectors in 3D space.

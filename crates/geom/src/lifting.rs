@@ -1,4 +1,4 @@
-use crate::{ConvexPolytope3, GeomError, HPolytope, Vec3, Vec4};
+use crate::{ConvexPolytope3, GeomError, HPolytope, Vec3, Vec4, minkowski_sum_segment};
 
 /// A dilated obstacle lifted into position-time space over the horizon `[0, tau]`,
 /// one term of thesis (2-6): `{(x, t) : t in [0, tau], x - v t in base}`.
@@ -116,17 +116,15 @@ impl LiftedObstacle {
     /// The set occupied at some time in `[0, tau]`, `U_t (base + v t)`, as used by the
     /// collision check of thesis 4-2-1 ("the convex hull of their occupied volume within
     /// `[0, tau]`"). It is `base ⊕ [0, v tau]`, already convex, and equal to the hull of
-    /// the start and end sets computed here; for a static obstacle it is the base.
+    /// the start and end sets; for a static obstacle it is the base. It is built by
+    /// [`minkowski_sum_segment`] from the base's faces and edges, because the start and
+    /// end vertices are highly coplanar (every face parallel to `v` holds both copies of
+    /// its vertices), where a generic hull is fragile.
     pub fn swept_hull3(&self) -> Result<ConvexPolytope3, GeomError> {
         if self.is_static() {
             return Ok(self.base.clone());
         }
-        let shift = self.velocity * self.tau;
-        let base = self.base.vertices();
-        let mut points = Vec::with_capacity(2 * base.len());
-        points.extend_from_slice(base);
-        points.extend(base.iter().map(|v| v + shift));
-        ConvexPolytope3::from_vertices(&points)
+        minkowski_sum_segment(&self.base, &(self.velocity * self.tau))
     }
 
     /// The predicted occupied set `D~(t) = base + v t` (thesis 2-1-2). `t` is not

@@ -4,7 +4,7 @@ use crate::{GeomError, HPolytope, MinNormWorkspace, Vec3};
 
 /// Relative tolerance (times the point set's radius) below which two points are the
 /// same, a point lies on a face plane, or the set is considered flat.
-const REL_TOL: f64 = 1e-9;
+pub(crate) const REL_TOL: f64 = 1e-9;
 
 /// A bounded convex polytope in R^3 with at least 4 affinely independent points, held in
 /// both representations: its vertices (V) and its faces `a_i . x <= b_i` (H, thesis
@@ -91,6 +91,16 @@ impl ConvexPolytope3 {
             vertices,
             hpolytope,
         })
+    }
+
+    /// Assembles a polytope whose two descriptions are already known to agree (every
+    /// offset a support value of `vertices`, every vertex on three independent faces), as
+    /// produced by the Minkowski-sum construction.
+    pub(crate) fn from_parts(vertices: Vec<Vec3>, hpolytope: HPolytope<3>) -> Self {
+        Self {
+            vertices,
+            hpolytope,
+        }
     }
 
     /// The axis-aligned box `lo <= x <= hi` (all of `hi - lo` positive).
@@ -263,7 +273,7 @@ fn whiten(points: &[Vec3], scale: f64) -> Vec<Point3<f64>> {
 
 /// The largest distance of a point from the points' mean, the length scale of all
 /// tolerances here.
-fn radius_about_mean(points: &[Vec3]) -> f64 {
+pub(crate) fn radius_about_mean(points: &[Vec3]) -> f64 {
     let mean = points.iter().sum::<Vec3>() / points.len() as f64;
     points.iter().map(|p| (p - mean).norm()).fold(0.0, f64::max)
 }
@@ -281,7 +291,7 @@ fn deduplicate(points: &[Vec3], tol: f64) -> Vec<Vec3> {
 /// The dimension of the affine hull of `points` (0..=3), found greedily: the farthest
 /// point from the first, then from their line, then from their plane. A set whose
 /// extent in some direction is below `tol` counts as flat in that direction.
-fn affine_rank(points: &[Vec3], tol: f64) -> usize {
+pub(crate) fn affine_rank(points: &[Vec3], tol: f64) -> usize {
     let p0 = points[0];
     let farthest = |dist: &dyn Fn(&Vec3) -> f64| {
         points
