@@ -1,0 +1,643 @@
+//! The goal-directed obstacle-free convex region of one agent (thesis 4-2): from the
+//! agent's view of the consensus obstacles to its region `P_i` in position-time, with
+//! the relaxations of 4-2-3 — the dilation factor `alpha_d` first, then the contraction
+//! `alpha_c` of the goal seed (4-13) — and plain IRIS as the "original approach".
+
+use geom::{ConvexPolytope3, GeomError, HPolytope, LiftedObstacle, RobotShape, Vec3, Vec4, dilate};
+use serde::Serialize;
+use thiserror::Error;
+
+use crate::goal::{
+    GoalError, GoalInput, GoalParams, IntermediateGoal, intermediate_goal, seed_points,
+};
+use crate::inflation::{
+    Inflated, InflationError, InflationSettings, InflationWorkspace, clear_seed_ellipsoid, inflate,
+};
+use crate::intersection::additional_halfspace;
+use crate::separation::ObstacleVertices;
+
+/// An obstacle as sensed: its convex shape now and its velocity (zero when static).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Obstacle {
+    pub shape: ConvexPolytope3,
+    pub velocity: Vec3,
+}
+
+/// The method parameters that shape a region (thesis 5-1 defaults in `Default`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RegionParams {
+    /// Prediction horizon `tau` (s).
+    pub tau: f64,
+    /// Visibility radius `r_B` (m); the region is bounded by the box of this half-width
+    /// around the agent, beyond which it knows nothing.
+    pub r_b: f64,
+    /// Maximum speed `q_max` (m/s).
+    pub q_max: f64,
+    /// The robot's cylinder.
+    pub robot: RobotShape,
+    /// Extra dilation factor `alpha_d >= 1` (2-1-2).
+    pub alpha_d: f64,
+    /// Translation of the intermediate goal `f_int` (m), (4-10).
+    pub f_int: f64,
+    /// Rotation `alpha_R` of the intermediate goal away from the obstacle (rad), App. A.
+    pub alpha_r: f64,
+    /// Distance `d_p` from the reference below which the preferred speed drops (2-1).
+    pub d_p: f64,
+    /// Optional world bounds (e.g. floor and ceiling) intersected with the view box.
+    pub world_bounds: Option<(Vec3, Vec3)>,
+    /// Values of `alpha_d` tried, in order, after the nominal one fails (4-2-3).
+    pub alpha_d_relaxations: Vec<f64>,
+    /// IRIS settings.
+    pub inflation: InflationSettings,
+}
+
+impl Default for RegionParams {
+    fn default() -> Self {
+        Self {
+            tau: 3.0,
+            r_b: 6.0,
+            q_max: 2.0,
+            // About a Parrot Bebop 2: 0.5 m across, 0.2 m tall.
+            robot: RobotShape {
+                radius: 0.25,
+                half_height: 0.1,
+            },
+            alpha_d: 1.2,
+            f_int: 1.0,
+            alpha_r: 10f64.to_radians(),
+            d_p: 1.0,
+            world_bounds: None,
+            alpha_d_relaxations: vec![1.1, 1.0],
+            inflation: InflationSettings::default(),
+        }
+    }
+}
+
+/// One agent's view: where it is, where its team goes, what it sees.
+#[derive(Debug, Clone, Copy)]
+pub struct AgentView<'a> {
+    pub position: Vec3,
+    pub reference: Vec3,
+    /// The team's preferred velocity (2-1), used against dynamic obstacles (4-6), (4-8).
+    pub preferred_velocity: Vec3,
+    pub obstacles: &'a [Obstacle],
+}
+
+/// Which relaxations a region needed (4-2-3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Relaxation {
+    /// The dilation factor the region was computed with.
+    pub alpha_d: f64,
+    /// The contraction of the goal seed, (4-13); 1 means none.
+    pub alpha_c: f64,
+    /// Relaxation steps taken before the region was valid (0: none).
+    pub steps: usize,
+}
+
+/// The GDOFCR `P_i` with what produced it.
+#[derive(Debug, Clone)]
+pub struct Gdofcr {
+    pub region: Inflated,
+    pub goal: IntermediateGoal,
+    /// `p_E,1` and the (possibly contracted and clipped) `p_E,2`, (4-11), (4-12).
+    pub seeds: [Vec4; 2],
+    pub relaxation: Relaxation,
+    /// The additional half-space (4-15) for the split check, `None` without direction.
+    pub additional: Option<(Vec4, f64)>,
+}
+
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum RegionError {
+    #[error("invalid parameter {name}: {value}")]
+    InvalidParameter { name: &'static str, value: f64 },
+    #[error("non-finite {what}")]
+    NonFinite { what: &'static str },
+    #[error(
+        "the robot at {position:?} collides with obstacle {obstacle} even without extra dilation"
+    )]
+    RobotInCollision { obstacle: usize, position: [f64; 3] },
+    #[error("no valid region after every relaxation: {last}")]
+    NoValidRegion { last: InflationError },
+    #[error(transparent)]
+    Goal(#[from] GoalError),
+    #[error(transparent)]
+    Geometry(#[from] GeomError),
+    #[error(transparent)]
+    Inflation(#[from] InflationError),
+}
+
+impl RegionParams {
+    /// Checks every parameter, naming the one that is off.
+    pub fn validate(&self) -> Result<(), RegionError> {
+        let positive = [
+            ("tau", self.tau),
+            ("r_b", self.r_b),
+            ("q_max", self.q_max),
+            ("d_p", self.d_p),
+        ];
+        for (name, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(RegionError::InvalidParameter { name, value });
+            }
+        }
+        if !(self.alpha_d.is_finite() && self.alpha_d >= 1.0) {
+            return Err(RegionError::InvalidParameter {
+                name: "alpha_d",
+                value: self.alpha_d,
+            });
+        }
+        if !(self.f_int.is_finite() && self.f_int >= 0.0) {
+            return Err(RegionError::InvalidParameter {
+                name: "f_int",
+                value: self.f_int,
+            });
+        }
+        if !(self.alpha_r.is_finite() && (0.0..std::f64::consts::FRAC_PI_2).contains(&self.alpha_r))
+        {
+            return Err(RegionError::InvalidParameter {
+                name: "alpha_r",
+                value: self.alpha_r,
+            });
+        }
+        for &a in &self.alpha_d_relaxations {
+            if !(a.is_finite() && a >= 1.0) {
+                return Err(RegionError::InvalidParameter {
+                    name: "alpha_d_relaxations",
+                    value: a,
+                });
+            }
+        }
+        self.robot.validate()?;
+        Ok(())
+    }
+}
+
+/// The bounds of every region: the view box of half-width `r_B` around the agent, the
+/// optional world bounds, and `0 <= t <= tau` (thesis 4-2-3).
+pub fn region_bounds(position: &Vec3, params: &RegionParams) -> HPolytope<4> {
+    let mut lo = position.add_scalar(-params.r_b);
+    let mut hi = position.add_scalar(params.r_b);
+    if let Some((wlo, whi)) = params.world_bounds {
+        lo = lo.sup(&wlo);
+        hi = hi.inf(&whi);
+    }
+    let mut bounds = HPolytope::with_capacity(8);
+    for k in 0..3 {
+        let mut e = Vec4::zeros();
+        e[k] = 1.0;
+        bounds.push_unit(e, hi[k]);
+        bounds.push_unit(-e, -lo[k]);
+    }
+    bounds.push_unit(Vec4::new(0.0, 0.0, 0.0, 1.0), params.tau);
+    bounds.push_unit(Vec4::new(0.0, 0.0, 0.0, -1.0), 0.0);
+    bounds
+}
+
+/// Reusable state for computing regions: the workspaces of the inflation and the
+/// obstacles as last dilated, so that a hot loop allocates nothing once warm.
+#[derive(Debug, Default)]
+pub struct RegionComputer {
+    inflation: InflationWorkspace,
+    lifted: Vec<LiftedObstacle>,
+    vertices: ObstacleVertices,
+    vertex_buf: Vec<Vec4>,
+}
+
+impl RegionComputer {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Dilates (2-4), (2-5) and lifts (2-6) the obstacles with factor `alpha_d`.
+    fn prepare_obstacles(
+        &mut self,
+        obstacles: &[Obstacle],
+        params: &RegionParams,
+        alpha_d: f64,
+    ) -> Result<(), RegionError> {
+        self.lifted.clear();
+        self.vertices.clear();
+        for o in obstacles {
+            let dilated = dilate(&o.shape, params.robot, alpha_d)?;
+            let lifted = LiftedObstacle::new(dilated, o.velocity, params.tau)?;
+            lifted.fill_vertices4(&mut self.vertex_buf);
+            self.vertices.push(self.vertex_buf.iter().copied());
+            self.lifted.push(lifted);
+        }
+        Ok(())
+    }
+
+    /// The obstacles as dilated and lifted by the last call, for checks and reports.
+    pub fn lifted_obstacles(&self) -> &[LiftedObstacle] {
+        &self.lifted
+    }
+
+    /// The GDOFCR `P_i` of thesis 4-2: intermediate goal, seed points, inflation with
+    /// the goal-direction stopping rule, and the relaxations `alpha_d` then `alpha_c`.
+    pub fn gdofcr(
+        &mut self,
+        view: &AgentView<'_>,
+        params: &RegionParams,
+    ) -> Result<Gdofcr, RegionError> {
+        params.validate()?;
+        check_view(view)?;
+        let bounds = region_bounds(&view.position, params);
+
+        // 4-2-3: first the dilation factor is lowered with the goal seed as it is, then,
+        // at the lowest dilation that gave a goal, the goal seed is contracted (4-13).
+        let mut steps = 0;
+        let mut last_error = None;
+        let mut lowest_with_goal: Option<(f64, IntermediateGoal)> = None;
+        let alphas: Vec<f64> = std::iter::once(params.alpha_d)
+            .chain(
+                params
+                    .alpha_d_relaxations
+                    .iter()
+                    .copied()
+                    .filter(|&a| a < params.alpha_d),
+            )
+            .collect();
+        for &alpha_d in &alphas {
+            self.prepare_obstacles(view.obstacles, params, alpha_d)?;
+            let goal = match self.goal(view, params) {
+                Ok(goal) => goal,
+                // Too close for this dilation, or flush against it so that no avoidance
+                // plane passes: a smaller dilation may resolve both.
+                Err(
+                    e
+                    @ (GoalError::RobotInsideObstacle { .. } | GoalError::NoAvoidancePlane { .. }),
+                ) => {
+                    last_error = Some(RegionError::Goal(e));
+                    steps += 1;
+                    continue;
+                }
+                Err(e) => return Err(e.into()),
+            };
+            match self.inflate_toward(view, params, &goal, &bounds, 1.0) {
+                Ok((region, seeds)) => {
+                    return Ok(self.finish(view, region, goal, seeds, alpha_d, 1.0, steps));
+                }
+                Err(e) => {
+                    last_error = Some(RegionError::Inflation(e));
+                    steps += 1;
+                }
+            }
+            lowest_with_goal = Some((alpha_d, goal));
+        }
+        if let Some((alpha_d, goal)) = lowest_with_goal {
+            if alphas.last() != Some(&alpha_d) {
+                self.prepare_obstacles(view.obstacles, params, alpha_d)?;
+            }
+            // (4-13): alpha_c = 1 - k 0.1 for k = 1..9.
+            for k in 1..10 {
+                let alpha_c = 1.0 - k as f64 * 0.1;
+                match self.inflate_toward(view, params, &goal, &bounds, alpha_c) {
+                    Ok((region, seeds)) => {
+                        return Ok(self.finish(view, region, goal, seeds, alpha_d, alpha_c, steps));
+                    }
+                    Err(e) => {
+                        last_error = Some(RegionError::Inflation(e));
+                        steps += 1;
+                    }
+                }
+            }
+        }
+        match last_error {
+            Some(RegionError::Goal(GoalError::RobotInsideObstacle { obstacle, .. })) => {
+                let p = view.position;
+                Err(RegionError::RobotInCollision {
+                    obstacle,
+                    position: [p.x, p.y, p.z],
+                })
+            }
+            Some(RegionError::Inflation(last)) => Err(RegionError::NoValidRegion { last }),
+            Some(other) => Err(other),
+            None => Err(RegionError::NoValidRegion {
+                last: InflationError::NoSeeds,
+            }),
+        }
+    }
+
+    /// The intermediate goal (4-2-1, 4-2-2) among the obstacles as last prepared.
+    fn goal(
+        &self,
+        view: &AgentView<'_>,
+        params: &RegionParams,
+    ) -> Result<IntermediateGoal, GoalError> {
+        intermediate_goal(&GoalInput {
+            position: view.position,
+            reference: view.reference,
+            obstacles: &self.lifted,
+            q_pref: view.preferred_velocity,
+            tau: params.tau,
+            params: GoalParams {
+                f_int: params.f_int,
+                alpha_r: params.alpha_r,
+            },
+        })
+    }
+
+    /// One inflation from the seed points of `goal`, the goal seed contracted by `alpha_c`.
+    fn inflate_toward(
+        &mut self,
+        view: &AgentView<'_>,
+        params: &RegionParams,
+        goal: &IntermediateGoal,
+        bounds: &HPolytope<4>,
+        alpha_c: f64,
+    ) -> Result<(Inflated, [Vec4; 2]), InflationError> {
+        let [p1, p2_nominal] = seed_points(&view.position, goal);
+        let p2_nominal = clip_seed_to_bounds(&p1, &p2_nominal, bounds);
+        let p2 = p1 + (p2_nominal - p1) * alpha_c;
+        let seeds = [p1, p2];
+        let initial = clear_seed_ellipsoid(
+            &p1,
+            &p2,
+            params.inflation.seed_width,
+            &self.vertices,
+            &mut self.inflation,
+        )?;
+        let region = inflate(
+            &initial,
+            &seeds,
+            &self.vertices,
+            bounds,
+            &params.inflation,
+            &mut self.inflation,
+        )?;
+        Ok((region, seeds))
+    }
+
+    #[allow(clippy::too_many_arguments)] // the parts of one result, named at the call
+    fn finish(
+        &self,
+        view: &AgentView<'_>,
+        region: Inflated,
+        goal: IntermediateGoal,
+        seeds: [Vec4; 2],
+        alpha_d: f64,
+        alpha_c: f64,
+        steps: usize,
+    ) -> Gdofcr {
+        let additional = additional_halfspace(&view.position, &goal.p_int_translated);
+        Gdofcr {
+            region,
+            goal,
+            seeds,
+            relaxation: Relaxation {
+                alpha_d,
+                alpha_c,
+                steps,
+            },
+            additional,
+        }
+    }
+
+    /// Plain IRIS from the given seed points, without goal direction or relaxations:
+    /// the regions of the thesis's "original approach" [2], its baseline and the fallback
+    /// of 4-4. The seed ellipsoid spans the first and last seed; every seed must stay in.
+    pub fn iris(
+        &mut self,
+        seeds: &[Vec4],
+        obstacles: &[Obstacle],
+        bounds: &HPolytope<4>,
+        params: &RegionParams,
+    ) -> Result<Inflated, RegionError> {
+        params.validate()?;
+        let (Some(first), Some(last)) = (seeds.first(), seeds.last()) else {
+            return Err(InflationError::NoSeeds.into());
+        };
+        if !seeds.iter().all(|s| s.iter().all(|v| v.is_finite())) {
+            return Err(RegionError::NonFinite { what: "seed point" });
+        }
+        self.prepare_obstacles(obstacles, params, params.alpha_d)?;
+        let initial = clear_seed_ellipsoid(
+            first,
+            last,
+            params.inflation.seed_width,
+            &self.vertices,
+            &mut self.inflation,
+        )?;
+        Ok(inflate(
+            &initial,
+            seeds,
+            &self.vertices,
+            bounds,
+            &params.inflation,
+            &mut self.inflation,
+        )?)
+    }
+
+    /// The original approach's region for one agent: IRIS seeded by the agent staying
+    /// where it is over the horizon, `(p, 0)` and `(p, tau)`.
+    pub fn original(
+        &mut self,
+        view: &AgentView<'_>,
+        params: &RegionParams,
+    ) -> Result<Inflated, RegionError> {
+        check_view(view)?;
+        let p = view.position;
+        let seeds = [
+            Vec4::new(p.x, p.y, p.z, 0.0),
+            Vec4::new(p.x, p.y, p.z, params.tau),
+        ];
+        let bounds = region_bounds(&p, params);
+        self.iris(&seeds, view.obstacles, &bounds, params)
+    }
+}
+
+fn check_view(view: &AgentView<'_>) -> Result<(), RegionError> {
+    let finite = |v: &Vec3| v.iter().all(|x| x.is_finite());
+    if !finite(&view.position) {
+        return Err(RegionError::NonFinite { what: "position" });
+    }
+    if !finite(&view.reference) {
+        return Err(RegionError::NonFinite { what: "reference" });
+    }
+    if !finite(&view.preferred_velocity) {
+        return Err(RegionError::NonFinite {
+            what: "preferred velocity",
+        });
+    }
+    Ok(())
+}
+
+/// Pulls `p2` back along the segment from `p1` until it lies inside `bounds` (with a
+/// small margin): a far reference would otherwise put the goal seed outside the view box
+/// and no region could contain it. `p1` is inside by construction of the bounds.
+fn clip_seed_to_bounds(p1: &Vec4, p2: &Vec4, bounds: &HPolytope<4>) -> Vec4 {
+    const MARGIN: f64 = 1e-3;
+    let dir = p2 - p1;
+    let mut s_max: f64 = 1.0;
+    for (a, b) in bounds.faces() {
+        let rate = a.dot(&dir);
+        if rate > 0.0 {
+            s_max = s_max.min(((b - MARGIN - a.dot(p1)) / rate).max(0.0));
+        }
+    }
+    p1 + dir * s_max
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::goal::AvoidanceAction;
+
+    fn cuboid(lo: [f64; 3], hi: [f64; 3]) -> Obstacle {
+        Obstacle {
+            shape: ConvexPolytope3::from_box(Vec3::from(lo), Vec3::from(hi)).expect("box"),
+            velocity: Vec3::zeros(),
+        }
+    }
+
+    fn view<'a>(p: [f64; 3], r: [f64; 3], obstacles: &'a [Obstacle]) -> AgentView<'a> {
+        let (p, r) = (Vec3::from(p), Vec3::from(r));
+        AgentView {
+            position: p,
+            reference: r,
+            preferred_velocity: (r - p).normalize() * 2.0,
+            obstacles,
+        }
+    }
+
+    fn assert_seeds_inside(g: &Gdofcr) {
+        for s in &g.seeds {
+            assert!(g.region.polytope.contains(s, 1e-7), "seed {s:?} outside");
+        }
+    }
+
+    #[test]
+    fn free_path_heads_for_the_reference_within_the_view_box() {
+        let params = RegionParams::default();
+        let g = RegionComputer::new()
+            .gdofcr(&view([2.0, 8.0, 6.0], [14.0, 8.0, 6.0], &[]), &params)
+            .unwrap();
+        assert_eq!(g.goal.action, AvoidanceAction::Direct);
+        assert_eq!(
+            g.relaxation,
+            Relaxation {
+                alpha_d: 1.2,
+                alpha_c: 1.0,
+                steps: 0
+            }
+        );
+        assert_seeds_inside(&g);
+        // The far reference is pulled back into the box of half-width r_B, along the path.
+        let p2 = g.seeds[1];
+        assert!(
+            (p2.x - (2.0 + params.r_b)).abs() < 0.01 && (p2.y - 8.0).abs() < 1e-9,
+            "{p2:?}"
+        );
+        assert!(p2.w > 0.0 && p2.w <= params.tau);
+        // Without obstacles the region is the whole view box over the horizon.
+        let far = Vec4::new(2.0 - 5.9, 8.0 + 5.9, 6.0 - 5.9, 2.9);
+        assert!(g.region.polytope.contains(&far, 1e-9));
+    }
+
+    #[test]
+    fn frontal_box_region_contains_the_translated_goal_at_tau() {
+        let params = RegionParams::default();
+        let scene = crate::scenes::frontal_box(0.3);
+        let g = RegionComputer::new()
+            .gdofcr(
+                &view([2.0, 8.0, 6.0], [14.0, 8.0, 6.0], &scene.obstacles),
+                &params,
+            )
+            .unwrap();
+        // The box reaches further to the left (+y) than to the right: avoid on the right.
+        assert_eq!(g.goal.action, AvoidanceAction::Right);
+        assert_seeds_inside(&g);
+        let p = g.goal.p_int_translated;
+        assert!(p.y < 6.5, "the goal passes the box on the right: {p:?}");
+        // The goal seed is p~_int at tau, pulled back only by the bounds' margin.
+        let s = g.seeds[1];
+        assert!(
+            (Vec3::new(s.x, s.y, s.z) - p).norm() < 1e-2 && (s.w - params.tau).abs() < 1e-2,
+            "{s:?}"
+        );
+        let a = g.additional.expect("a direction");
+        assert!(a.0.dot(&g.seeds[0]) <= a.1 + 1e-9);
+    }
+
+    #[test]
+    fn robot_close_to_an_obstacle_relaxes_the_dilation_first() {
+        // 0.29 m from a wall: inside its dilation by alpha_d = 1.2 (the octagon's
+        // apothem is 0.3 m), outside by 1.1 (0.275 m).
+        let params = RegionParams::default();
+        let wall = [cuboid([1.0, 8.29, 4.0], [3.0, 10.0, 8.0])];
+        let g = RegionComputer::new()
+            .gdofcr(&view([2.0, 8.0, 6.0], [14.0, 8.0, 6.0], &wall), &params)
+            .unwrap();
+        assert_eq!(g.relaxation.alpha_d, 1.1);
+        assert_eq!(g.relaxation.alpha_c, 1.0);
+        assert_eq!(g.relaxation.steps, 1);
+        assert_seeds_inside(&g);
+    }
+
+    #[test]
+    fn blocked_goal_seed_contracts_toward_the_robot() {
+        // The box ahead sends the goal to the right, where a second box sits across
+        // the seed segment: only a contracted seed (4-13) admits a region.
+        let params = RegionParams::default();
+        let obstacles = [
+            cuboid([4.0, 7.5, 4.0], [5.0, 9.0, 8.0]),
+            cuboid([3.0, 5.8, 4.0], [4.5, 6.8, 8.0]),
+        ];
+        let g = RegionComputer::new()
+            .gdofcr(
+                &view([2.0, 8.0, 6.0], [14.0, 8.0, 6.0], &obstacles),
+                &params,
+            )
+            .unwrap();
+        assert_eq!(g.goal.action, AvoidanceAction::Right);
+        assert!(g.relaxation.alpha_c < 1.0, "{:?}", g.relaxation);
+        assert_eq!(
+            g.relaxation.alpha_d, 1.0,
+            "alpha_d is relaxed before alpha_c"
+        );
+        assert_seeds_inside(&g);
+    }
+
+    #[test]
+    fn original_approach_region_contains_the_hovering_seeds() {
+        let params = RegionParams::default();
+        let scene = crate::scenes::frontal_box(0.0);
+        let v = view([2.0, 8.0, 6.0], [14.0, 8.0, 6.0], &scene.obstacles);
+        let r = RegionComputer::new().original(&v, &params).unwrap();
+        for t in [0.0, params.tau] {
+            assert!(r.polytope.contains(&Vec4::new(2.0, 8.0, 6.0, t), 1e-7));
+        }
+    }
+
+    #[test]
+    fn non_finite_view_and_bad_parameters_are_typed_errors() {
+        let params = RegionParams::default();
+        let mut c = RegionComputer::new();
+        let err = c
+            .gdofcr(&view([f64::NAN, 8.0, 6.0], [14.0, 8.0, 6.0], &[]), &params)
+            .unwrap_err();
+        assert_eq!(err, RegionError::NonFinite { what: "position" });
+        let bad = RegionParams {
+            tau: 0.0,
+            ..RegionParams::default()
+        };
+        let err = c
+            .gdofcr(&view([2.0, 8.0, 6.0], [14.0, 8.0, 6.0], &[]), &bad)
+            .unwrap_err();
+        assert_eq!(
+            err,
+            RegionError::InvalidParameter {
+                name: "tau",
+                value: 0.0
+            }
+        );
+        let inside = [cuboid([1.0, 7.0, 5.0], [3.0, 9.0, 7.0])];
+        let err = c
+            .gdofcr(&view([2.0, 8.0, 6.0], [14.0, 8.0, 6.0], &inside), &params)
+            .unwrap_err();
+        assert!(
+            matches!(err, RegionError::RobotInCollision { obstacle: 0, .. }),
+            "{err:?}"
+        );
+    }
+}

@@ -1,0 +1,244 @@
+//! One agent's region problem as a file describes it (`swarm region --input`), checked
+//! for everything that would make the computation meaningless before it starts.
+
+use geom::{ConvexPolytope3, RobotShape, Vec3};
+use serde::Deserialize;
+use thiserror::Error;
+
+use crate::gdofcr::{AgentView, Obstacle, RegionParams};
+use crate::goal::preferred_velocity;
+use crate::inflation::InflationSettings;
+
+/// A convex obstacle by its vertices, with an optional constant velocity (2-1-2).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleSpec {
+    pub vertices: Vec<[f64; 3]>,
+    #[serde(default)]
+    pub velocity: Option<[f64; 3]>,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    pub radius: f64,
+    pub half_height: f64,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoundsSpec {
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+}
+
+/// Which region to compute: the thesis's GDOFCR or the original approach's IRIS region.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    #[default]
+    Gdofcr,
+    Original,
+}
+
+/// The input of `swarm region`. Field names follow the thesis's symbols.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RegionProblem {
+    #[serde(default)]
+    pub method: Method,
+    pub obstacles: Vec<ObstacleSpec>,
+    pub position: [f64; 3],
+    #[serde(default)]
+    pub velocity: Option<[f64; 3]>,
+    pub reference: [f64; 3],
+    /// The team's preferred velocity; by default (2-1) from this agent's position.
+    #[serde(default)]
+    pub preferred_velocity: Option<[f64; 3]>,
+    pub tau: f64,
+    pub r_b: f64,
+    pub q_max: f64,
+    pub robot: RobotSpec,
+    pub alpha_d: f64,
+    pub f_int: f64,
+    #[serde(default)]
+    pub alpha_r_deg: Option<f64>,
+    #[serde(default)]
+    pub d_p: Option<f64>,
+    #[serde(default)]
+    pub world_bounds: Option<BoundsSpec>,
+    #[serde(default)]
+    pub seed_width: Option<f64>,
+}
+
+/// A problem whose every value has been checked, ready to compute.
+#[derive(Debug, Clone)]
+pub struct CheckedProblem {
+    pub method: Method,
+    pub obstacles: Vec<Obstacle>,
+    pub position: Vec3,
+    pub velocity: Vec3,
+    pub reference: Vec3,
+    pub preferred_velocity: Vec3,
+    pub params: RegionParams,
+}
+
+impl CheckedProblem {
+    pub fn view(&self) -> AgentView<'_> {
+        AgentView {
+            position: self.position,
+            reference: self.reference,
+            preferred_velocity: self.preferred_velocity,
+            obstacles: &self.obstacles,
+        }
+    }
+}
+
+/// What is wrong with a problem, with the key path of the offending value.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ProblemError {
+    #[error("{key}: {reason}")]
+    Invalid { key: String, reason: String },
+}
+
+fn invalid(key: impl Into<String>, reason: impl Into<String>) -> ProblemError {
+    ProblemError::Invalid {
+        key: key.into(),
+        reason: reason.into(),
+    }
+}
+
+fn vec3(key: &str, v: [f64; 3]) -> Result<Vec3, ProblemError> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(Vec3::from(v))
+    } else {
+        Err(invalid(key, format!("non-finite value {v:?}")))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<f64, ProblemError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(invalid(
+            key,
+            format!("must be positive and finite, got {v}"),
+        ))
+    }
+}
+
+impl RegionProblem {
+    /// Checks every value and builds the obstacles; the error names the key.
+    pub fn check(&self) -> Result<CheckedProblem, ProblemError> {
+        let position = vec3("position", self.position)?;
+        let reference = vec3("reference", self.reference)?;
+        let velocity = match self.velocity {
+            Some(v) => vec3("velocity", v)?,
+            None => Vec3::zeros(),
+        };
+        let tau = positive("tau", self.tau)?;
+        let r_b = positive("r_b", self.r_b)?;
+        let q_max = positive("q_max", self.q_max)?;
+        let robot = RobotShape::new(self.robot.radius, self.robot.half_height)
+            .map_err(|e| invalid("robot", e.to_string()))?;
+        if !(self.alpha_d.is_finite() && self.alpha_d >= 1.0) {
+            return Err(invalid(
+                "alpha_d",
+                format!("must be at least 1, got {}", self.alpha_d),
+            ));
+        }
+        if !(self.f_int.is_finite() && self.f_int >= 0.0) {
+            return Err(invalid(
+                "f_int",
+                format!("must be non-negative, got {}", self.f_int),
+            ));
+        }
+        let d_p = positive("d_p", self.d_p.unwrap_or(1.0))?;
+
+        let mut obstacles = Vec::with_capacity(self.obstacles.len());
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let key = format!("obstacles[{i}]");
+            if o.vertices.is_empty() {
+                return Err(invalid(format!("{key}.vertices"), "empty"));
+            }
+            let mut vertices = Vec::with_capacity(o.vertices.len());
+            for (j, v) in o.vertices.iter().enumerate() {
+                vertices.push(vec3(&format!("{key}.vertices[{j}]"), *v)?);
+            }
+            let shape = ConvexPolytope3::from_vertices(&vertices)
+                .map_err(|e| invalid(format!("{key}.vertices"), e.to_string()))?;
+            let velocity = match o.velocity {
+                Some(v) => vec3(&format!("{key}.velocity"), v)?,
+                None => Vec3::zeros(),
+            };
+            if shape.contains(&position, 0.0) {
+                return Err(invalid(
+                    "position",
+                    format!("the robot at {position:?} is inside obstacle {i}"),
+                ));
+            }
+            if velocity == Vec3::zeros() && shape.contains(&reference, 0.0) {
+                return Err(invalid(
+                    "reference",
+                    format!("{reference:?} is inside obstacle {i}"),
+                ));
+            }
+            obstacles.push(Obstacle { shape, velocity });
+        }
+
+        let mut params = RegionParams {
+            tau,
+            r_b,
+            q_max,
+            robot,
+            alpha_d: self.alpha_d,
+            f_int: self.f_int,
+            d_p,
+            ..RegionParams::default()
+        };
+        if let Some(deg) = self.alpha_r_deg {
+            if !(deg.is_finite() && (0.0..90.0).contains(&deg)) {
+                return Err(invalid(
+                    "alpha_r_deg",
+                    format!("must be within [0, 90), got {deg}"),
+                ));
+            }
+            params.alpha_r = deg.to_radians();
+        }
+        if let Some(b) = self.world_bounds {
+            let lo = vec3("world_bounds.min", b.min)?;
+            let hi = vec3("world_bounds.max", b.max)?;
+            if (0..3).any(|k| lo[k] >= hi[k]) {
+                return Err(invalid(
+                    "world_bounds",
+                    "min must be below max on every axis",
+                ));
+            }
+            if (0..3).any(|k| position[k] <= lo[k] || position[k] >= hi[k]) {
+                return Err(invalid("position", "outside world_bounds"));
+            }
+            params.world_bounds = Some((lo, hi));
+        }
+        if let Some(w) = self.seed_width {
+            params.inflation = InflationSettings {
+                seed_width: positive("seed_width", w)?,
+                ..params.inflation
+            };
+        }
+        params.alpha_d_relaxations.retain(|&a| a < params.alpha_d);
+        let preferred_velocity = match self.preferred_velocity {
+            Some(v) => vec3("preferred_velocity", v)?,
+            None => preferred_velocity(&position, &reference, q_max, d_p)
+                .map_err(|e| invalid("preferred_velocity", e.to_string()))?,
+        };
+        Ok(CheckedProblem {
+            method: self.method,
+            obstacles,
+            position,
+            velocity,
+            reference,
+            preferred_velocity,
+            params,
+        })
+    }
+}
