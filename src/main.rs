@@ -11,7 +11,11 @@ use clap::{Parser, Subcommand};
 mod cmd;
 
 #[derive(Parser)]
-#[command(name = "swarm", version, about = "Formation control of quadrotor teams that split and merge")]
+#[command(
+    name = "swarm",
+    version,
+    about = "Formation control of quadrotor teams that split and merge"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -1,11 +1,20 @@
-//! `swarm bench`: in-process medians of the hot paths.
+//! `swarm bench`: in-process medians of the hot paths, in microseconds.
+//!
+//! Each case prepares its inputs outside the timed closure and reuses its workspaces,
+//! as the agent does from one iteration to the next. Medians, not means: the machine
+//! this runs on is usually shared and noisy.
 
 use std::collections::BTreeMap;
 use std::hint::black_box;
 use std::time::Instant;
 
+use anyhow::Context;
+use regions::gdofcr::{AgentView, RegionComputer, RegionParams};
+use regions::intersection::intersection_size;
+use regions::mvie::{MvieWorkspace, bench_polytope_4d, mvie};
+use regions::scenes::{Scene, random_boxes};
+
 /// Median wall time of `f` in microseconds over `reps` timed calls after a warm-up.
-/// Medians, not means: the machine is shared and noisy.
 pub fn median_us(reps: usize, mut f: impl FnMut()) -> f64 {
     for _ in 0..reps.div_ceil(10).max(3) {
         f();
@@ -23,15 +32,70 @@ pub fn median_us(reps: usize, mut f: impl FnMut()) -> f64 {
 
 pub fn run(json: bool) -> anyhow::Result<()> {
     let mut out: BTreeMap<String, f64> = BTreeMap::new();
-    out.insert("noop_us".into(), median_us(100, || {
-        black_box(0);
-    }));
-    if json {
-        println!("{}", serde_json::to_string(&out)?);
+    region_benches(&mut out)?;
+    super::bench_formation::formation_benches(&mut out);
+    let text = if json {
+        serde_json::to_string(&out)?
     } else {
-        for (k, v) in &out {
-            println!("{k:<32} {v:>10.2}");
-        }
+        out.iter()
+            .map(|(k, v)| format!("{k:<32} {v:>10.2}"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    super::print_stdout(&text)
+}
+
+fn view(scene: &Scene) -> AgentView<'_> {
+    AgentView {
+        position: scene.position,
+        reference: scene.reference,
+        preferred_velocity: (scene.reference - scene.position).normalize() * 2.0,
+        obstacles: &scene.obstacles,
     }
+}
+
+fn region_benches(out: &mut BTreeMap<String, f64>) -> anyhow::Result<()> {
+    let mut ws = MvieWorkspace::default();
+    for faces in [16, 64] {
+        let poly = bench_polytope_4d(faces, 7);
+        mvie(&poly, &mut ws, None).context("MVIE bench polytope")?;
+        out.insert(
+            format!("mvie_4d_{faces}_faces_us"),
+            median_us(2000, || {
+                black_box(mvie(black_box(&poly), &mut ws, None).ok());
+            }),
+        );
+    }
+
+    let params = RegionParams::default();
+    let mut computer = RegionComputer::new();
+    for n in [1, 10, 50] {
+        let scene = random_boxes(n, params.r_b, 1.0, 11);
+        let view = view(&scene);
+        computer
+            .gdofcr(&view, &params)
+            .with_context(|| format!("GDOFCR bench with {n} obstacles"))?;
+        let reps = if n >= 50 { 200 } else { 1000 };
+        out.insert(
+            format!("gdofcr_{n}_obstacles_us"),
+            median_us(reps, || {
+                black_box(computer.gdofcr(black_box(&view), &params).ok());
+            }),
+        );
+    }
+
+    // The size of the intersection of two neighbours' regions (Alg. 5, one entry).
+    let scene = random_boxes(10, params.r_b, 1.0, 11);
+    let a = computer.gdofcr(&view(&scene), &params)?.region.polytope;
+    let mut shifted = scene.clone();
+    shifted.position.y += 1.5;
+    let b = computer.gdofcr(&view(&shifted), &params)?.region.polytope;
+    let mut scratch = geom::HPolytope::new();
+    out.insert(
+        "intersection_volume_us".into(),
+        median_us(2000, || {
+            black_box(intersection_size(&a, &b, &mut scratch, &mut ws).ok());
+        }),
+    );
     Ok(())
 }
