@@ -292,10 +292,10 @@ impl FormationSolver {
         }
         let mut best: Option<(usize, FormationState)> = None;
         for o in &self.outcomes {
-            if let Ok(state) = o.result {
-                if best.is_none_or(|(_, b)| state.cost < b.cost) {
-                    best = Some((o.template, state));
-                }
+            if let Ok(state) = o.result
+                && best.is_none_or(|(_, b)| state.cost < b.cost)
+            {
+                best = Some((o.template, state));
             }
         }
         Ok(match best {

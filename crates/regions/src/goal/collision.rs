@@ -64,10 +64,10 @@ pub fn collision_check(
 ) -> Result<Option<Collision>, GoalError> {
     let mut closest: Option<Collision> = None;
     for (i, obstacle) in obstacles.iter().enumerate() {
-        if let Some(d_col) = collision_distance(p, p_r, obstacle)? {
-            if closest.is_none_or(|c| d_col < c.d_col) {
-                closest = Some(Collision { obstacle: i, d_col });
-            }
+        if let Some(d_col) = collision_distance(p, p_r, obstacle)?
+            && closest.is_none_or(|c| d_col < c.d_col)
+        {
+            closest = Some(Collision { obstacle: i, d_col });
         }
     }
     Ok(closest)

@@ -510,19 +510,19 @@ pub(super) fn solve<const D: usize, const N: usize>(
             });
         }
 
-        if gap <= gap_tol {
-            if let Some(cg) = certificate(faces, a, b, log_det_chol(&ch_c)) {
-                best_gap = best_gap.min(cg);
-                if cg <= gap_tol {
-                    let log_det = log_det_chol(&ch_c);
-                    return Ok(Outcome {
-                        c,
-                        d,
-                        log_det,
-                        gap: cg,
-                        iterations: iteration,
-                    });
-                }
+        if gap <= gap_tol
+            && let Some(cg) = certificate(faces, a, b, log_det_chol(&ch_c))
+        {
+            best_gap = best_gap.min(cg);
+            if cg <= gap_tol {
+                let log_det = log_det_chol(&ch_c);
+                return Ok(Outcome {
+                    c,
+                    d,
+                    log_det,
+                    gap: cg,
+                    iterations: iteration,
+                });
             }
         }
 
