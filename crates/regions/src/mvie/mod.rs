@@ -241,11 +241,7 @@ impl<const D: usize> MvieWorkspace<D> {
     /// translation `x0`, scale `r` and the start `(C', 0)` in normalised coordinates.
     /// `E` is scaled about its centre to at most 90% of the largest feasible scale, so
     /// an ellipsoid that touches faces becomes strictly interior.
-    fn warm_start(
-        &self,
-        e: &Ellipsoid<D>,
-        min_radius: f64,
-    ) -> Result<Option<Start<D>>, MvieError> {
+    fn warm_start(&self, e: &Ellipsoid<D>, min_radius: f64) -> Result<Option<Start<D>>, MvieError> {
         if !e.c.iter().chain(e.d.iter()).all(|v| v.is_finite()) {
             return Err(MvieError::NonFinite { what: "warm start" });
         }
