@@ -8,10 +8,12 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::goal::{
-    GoalError, GoalInput, GoalParams, IntermediateGoal, intermediate_goal, seed_points,
+    AvoidanceAction, BodyFrame, GoalError, GoalInput, GoalParams, IntermediateGoal, ObstacleKind,
+    intermediate_goal, seed_points,
 };
 use crate::inflation::{
     Inflated, InflationError, InflationSettings, InflationWorkspace, clear_seed_ellipsoid, inflate,
+    seed_ellipsoid_points,
 };
 use crate::intersection::additional_halfspace;
 use crate::separation::ObstacleVertices;
@@ -43,12 +45,18 @@ pub struct RegionParams {
     pub alpha_r: f64,
     /// Distance `d_p` from the reference below which the preferred speed drops (2-1).
     pub d_p: f64,
+    /// Hysteresis (rad) on the avoidance side against a static obstacle, see
+    /// [`crate::goal::GoalParams::hysteresis`].
+    pub hysteresis: f64,
     /// Optional world bounds (e.g. floor and ceiling) intersected with the view box.
     pub world_bounds: Option<(Vec3, Vec3)>,
     /// Values of `alpha_d` tried, in order, after the nominal one fails (4-2-3).
     pub alpha_d_relaxations: Vec<f64>,
     /// IRIS settings.
     pub inflation: InflationSettings,
+    /// Bound the GDOFCR of a static obstacle's avoidance by the avoidance half-space
+    /// (see [`avoidance_halfspace`]).
+    pub avoidance_halfspace: bool,
 }
 
 impl Default for RegionParams {
@@ -66,9 +74,11 @@ impl Default for RegionParams {
             f_int: 1.0,
             alpha_r: 10f64.to_radians(),
             d_p: 1.0,
+            hysteresis: 0.1,
             world_bounds: None,
             alpha_d_relaxations: vec![1.1, 1.0],
             inflation: InflationSettings::default(),
+            avoidance_halfspace: true,
         }
     }
 }
@@ -81,6 +91,8 @@ pub struct AgentView<'a> {
     /// The team's preferred velocity (2-1), used against dynamic obstacles (4-6), (4-8).
     pub preferred_velocity: Vec3,
     pub obstacles: &'a [Obstacle],
+    /// The agent's avoidance action in its previous iteration (hysteresis), if any.
+    pub previous_action: Option<AvoidanceAction>,
 }
 
 /// Which relaxations a region needed (4-2-3).
@@ -193,6 +205,39 @@ pub fn region_bounds(position: &Vec3, params: &RegionParams) -> HPolytope<4> {
     bounds
 }
 
+/// The avoidance half-space of a static obstacle: the side of the plane through the
+/// robot and the intermediate goal `p_int` (within the avoidance plane of the action)
+/// on which the avoidance passes, `{x : m . (x - p) >= 0}` for all `t` (Figure 4-5: the
+/// points of the avoidance plane reachable on a direct path past the obstacle).
+///
+/// The thesis's regions carry the avoidance action implicitly, through the seed points.
+/// IRIS in the whole view box, however, grows a single obstacle's region across the
+/// obstacle's front, and the team's formation, pulled toward the reference, then parks
+/// in front of the obstacle. Bounding the region by this half-space makes the action
+/// explicit: the region only shrinks (it stays obstacle-free), `(p, 0)` lies on its
+/// boundary and the translated goal, rotated away by `alpha_R`, strictly inside.
+/// `None` for a direct path or a dynamic obstacle (whose tangent moves with time).
+pub fn avoidance_halfspace(
+    position: &Vec3,
+    reference: &Vec3,
+    goal: &IntermediateGoal,
+) -> Option<(Vec4, f64)> {
+    if goal.kind != Some(ObstacleKind::Static) {
+        return None;
+    }
+    let frame = BodyFrame::new(*position, reference - position)?;
+    let side = match goal.action {
+        AvoidanceAction::Left => frame.y(),
+        AvoidanceAction::Right => -frame.y(),
+        AvoidanceAction::Above => frame.z(),
+        AvoidanceAction::Below => -frame.z(),
+        AvoidanceAction::Direct => return None,
+    };
+    let d = (goal.p_int - position).try_normalize(1e-9)?;
+    let m = (side - d * side.dot(&d)).try_normalize(1e-9)?;
+    Some((Vec4::new(-m.x, -m.y, -m.z, 0.0), -m.dot(position)))
+}
+
 /// Reusable state for computing regions: the workspaces of the inflation and the
 /// obstacles as last dilated, so that a hot loop allocates nothing once warm.
 #[derive(Debug, Default)]
@@ -201,6 +246,8 @@ pub struct RegionComputer {
     lifted: Vec<LiftedObstacle>,
     vertices: ObstacleVertices,
     vertex_buf: Vec<Vec4>,
+    /// The bounds of the inflation under way (region bounds plus avoidance half-space).
+    bounds: HPolytope<4>,
 }
 
 impl RegionComputer {
@@ -333,7 +380,9 @@ impl RegionComputer {
             params: GoalParams {
                 f_int: params.f_int,
                 alpha_r: params.alpha_r,
+                hysteresis: params.hysteresis,
             },
+            previous_action: view.previous_action,
         })
     }
 
@@ -350,18 +399,26 @@ impl RegionComputer {
         let p2_nominal = clip_seed_to_bounds(&p1, &p2_nominal, bounds);
         let p2 = p1 + (p2_nominal - p1) * alpha_c;
         let seeds = [p1, p2];
-        let initial = clear_seed_ellipsoid(
+        let (initial, width) = clear_seed_ellipsoid(
             &p1,
             &p2,
             params.inflation.seed_width,
             &self.vertices,
             &mut self.inflation,
         )?;
+        let defining = seed_ellipsoid_points(&p1, &p2, width);
+        self.bounds.clear();
+        self.bounds.extend_from(bounds);
+        if params.avoidance_halfspace
+            && let Some((a, b)) = avoidance_halfspace(&view.position, &view.reference, goal)
+        {
+            self.bounds.push_unit(a, b);
+        }
         let region = inflate(
             &initial,
-            &seeds,
+            &defining,
             &self.vertices,
-            bounds,
+            &self.bounds,
             &params.inflation,
             &mut self.inflation,
         )?;
@@ -411,7 +468,7 @@ impl RegionComputer {
             return Err(RegionError::NonFinite { what: "seed point" });
         }
         self.prepare_obstacles(obstacles, params, params.alpha_d)?;
-        let initial = clear_seed_ellipsoid(
+        let (initial, _) = clear_seed_ellipsoid(
             first,
             last,
             params.inflation.seed_width,
@@ -497,6 +554,7 @@ mod tests {
             reference: r,
             preferred_velocity: (r - p).normalize() * 2.0,
             obstacles,
+            previous_action: None,
         }
     }
 
@@ -557,6 +615,32 @@ mod tests {
         );
         let a = g.additional.expect("a direction");
         assert!(a.0.dot(&g.seeds[0]) <= a.1 + 1e-9);
+    }
+
+    #[test]
+    fn avoidance_halfspace_keeps_the_region_off_the_obstacles_front() {
+        let params = RegionParams::default();
+        let scene = crate::scenes::frontal_box(0.3);
+        let v = view([2.0, 8.0, 6.0], [14.0, 8.0, 6.0], &scene.obstacles);
+        let g = RegionComputer::new().gdofcr(&v, &params).unwrap();
+        assert_eq!(g.goal.action, AvoidanceAction::Right);
+        assert_seeds_inside(&g);
+        // In front of the box's face, beside the path: on the far side of the line
+        // from the robot through the tangent vertex, so not in the region at any time.
+        for t in [0.5, 1.5, params.tau] {
+            assert!(
+                !g.region
+                    .polytope
+                    .contains(&Vec4::new(4.5, 8.3, 6.0, t), 0.0)
+            );
+        }
+        let (a, b) = avoidance_halfspace(&v.position, &v.reference, &g.goal).expect("static");
+        assert!(a.dot(&Vec4::new(4.5, 8.3, 6.0, 0.0)) > b);
+        assert!(
+            a.dot(&Vec4::new(4.5, 6.0, 6.0, 0.0)) < b,
+            "the avoidance side is admitted"
+        );
+        assert!((a.dot(&g.seeds[0]) - b).abs() < 1e-9, "through the robot");
     }
 
     #[test]

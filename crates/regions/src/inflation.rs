@@ -108,10 +108,43 @@ pub fn clear_seed_ellipsoid(
     max_width: f64,
     obstacles: &ObstacleVertices,
     ws: &mut InflationWorkspace,
-) -> Result<Ellipsoid<4>, InflationError> {
+) -> Result<(Ellipsoid<4>, f64), InflationError> {
     let clearance = segment_clearance(p1, p2, obstacles, &mut ws.separation)?;
     let width = max_width.min(0.5 * clearance).max(1e-4);
-    Ok(seed_ellipsoid(p1, p2, width))
+    Ok((seed_ellipsoid(p1, p2, width), width))
+}
+
+/// The points that define the seed ellipsoid of [`seed_ellipsoid`] (thesis 4-2-3): the
+/// two seed points and, around the centre, the ends of its three short semi-axes. The
+/// region must keep all of them, so that it keeps the whole seed ellipsoid's band
+/// around the goal direction and does not rotate away from it as it grows.
+pub fn seed_ellipsoid_points(p1: &Vec4, p2: &Vec4, width: f64) -> [Vec4; 8] {
+    let centre = (p1 + p2) / 2.0;
+    let axis = p2 - p1;
+    let mut out = [*p1, *p2, centre, centre, centre, centre, centre, centre];
+    let Some(u) = axis.try_normalize(1e-12) else {
+        return out;
+    };
+    // An orthonormal basis of the axis's complement by Gram-Schmidt on the coordinate
+    // axes, skipping the one most parallel to the axis.
+    let skip = (0..4)
+        .max_by(|&i, &j| u[i].abs().total_cmp(&u[j].abs()))
+        .unwrap_or(0);
+    let mut basis: [Vec4; 3] = [Vec4::zeros(); 3];
+    for (k, i) in (0..4).filter(|&i| i != skip).enumerate() {
+        let mut v = Vec4::zeros();
+        v[i] = 1.0;
+        v -= u * u.dot(&v);
+        for b in &basis[..k] {
+            v -= b * b.dot(&v);
+        }
+        basis[k] = v.normalize();
+    }
+    for (k, b) in basis.iter().enumerate() {
+        out[2 + 2 * k] = centre + b * width;
+        out[3 + 2 * k] = centre - b * width;
+    }
+    out
 }
 
 /// Grows a region from `initial` among `obstacles` inside `bounds`, keeping every point

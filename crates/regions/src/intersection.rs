@@ -37,6 +37,30 @@ pub fn intersection_size(
     region_size(scratch, ws)
 }
 
+/// The intersection size relative to the regions' own: `V_ij / sqrt(V_i V_j)`, in
+/// `[0, 1]` (an ellipsoid in the intersection fits in both regions), 0 when the
+/// intersection is empty. The split check of the protocol compares this against a
+/// threshold instead of `V_ij = 0` (Alg. 5, line 9): regions grown by IRIS in the whole
+/// view box keep a sliver of common space in front of agents that avoid on different
+/// sides, which the relative size tells from the large overlap of agents that agree.
+pub fn relative_intersection_size(
+    a: &HPolytope<4>,
+    b: &HPolytope<4>,
+    scratch: &mut HPolytope<4>,
+    ws: &mut MvieWorkspace<4>,
+) -> Result<f64, MvieError> {
+    let v_ab = intersection_size(a, b, scratch, ws)?;
+    if v_ab <= 0.0 {
+        return Ok(0.0);
+    }
+    let v_a = region_size(a, ws)?;
+    let v_b = region_size(b, ws)?;
+    if v_a <= 0.0 || v_b <= 0.0 {
+        return Ok(0.0);
+    }
+    Ok((v_ab / (v_a * v_b).sqrt()).min(1.0))
+}
+
 /// `det C` of the MVIE of `poly`, 0 when it is empty or flat.
 pub fn region_size(poly: &HPolytope<4>, ws: &mut MvieWorkspace<4>) -> Result<f64, MvieError> {
     match mvie(poly, ws, None) {
@@ -101,6 +125,24 @@ mod tests {
         assert!(
             (got - analytic).abs() < 1e-6 * analytic,
             "{got} vs {analytic}"
+        );
+    }
+
+    #[test]
+    fn relative_size_is_one_for_identical_regions_and_the_overlap_share_otherwise() {
+        let mut ws = MvieWorkspace::default();
+        let mut scratch = HPolytope::new();
+        let a = box4([0.0; 4], [2.0; 4]);
+        let same = relative_intersection_size(&a, &a, &mut scratch, &mut ws).unwrap();
+        assert!((same - 1.0).abs() < 1e-6, "{same}");
+        // Half of the box along x: det C halves, so V_ab / sqrt(V_a V_b) = 0.5 / sqrt(0.5).
+        let half = box4([0.0; 4], [1.0, 2.0, 2.0, 2.0]);
+        let r = relative_intersection_size(&a, &half, &mut scratch, &mut ws).unwrap();
+        assert!((r - 0.5f64.sqrt()).abs() < 1e-6, "{r}");
+        let far = box4([5.0; 4], [6.0; 4]);
+        assert_eq!(
+            relative_intersection_size(&a, &far, &mut scratch, &mut ws).unwrap(),
+            0.0
         );
     }
 

@@ -90,6 +90,7 @@ impl CheckedProblem {
             reference: self.reference,
             preferred_velocity: self.preferred_velocity,
             obstacles: &self.obstacles,
+            previous_action: None,
         }
     }
 }

@@ -70,6 +70,7 @@ fn assert_region_is_safe(obstacles: &[Obstacle], position: Vec3, reference: Vec3
         reference,
         preferred_velocity: (reference - position).normalize() * params.q_max,
         obstacles,
+        previous_action: None,
     };
     let mut computer = RegionComputer::new();
     // The scenes keep the robot clear of every obstacle, so some relaxation always

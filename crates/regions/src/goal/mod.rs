@@ -146,6 +146,9 @@ pub struct GoalParams {
     /// no value; the default is 10 degrees. Must be in `[0, pi/2)`: beyond that the
     /// rotated goal would lose its progress toward the reference.
     pub alpha_r: f64,
+    /// How much larger (rad) the deviation of the previous iteration's avoidance side may
+    /// be than the best before the agent switches sides (see [`GoalInput::previous_action`]).
+    pub hysteresis: f64,
 }
 
 impl Default for GoalParams {
@@ -153,6 +156,7 @@ impl Default for GoalParams {
         Self {
             f_int: 1.0,
             alpha_r: 10f64.to_radians(),
+            hysteresis: 0.1,
         }
     }
 }
@@ -166,6 +170,13 @@ impl GoalParams {
             return Err(GoalError::OutOfRange {
                 what: "f_int",
                 value: self.f_int,
+                expected: ">= 0",
+            });
+        }
+        if !(self.hysteresis.is_finite() && self.hysteresis >= 0.0) {
+            return Err(GoalError::OutOfRange {
+                what: "hysteresis",
+                value: self.hysteresis,
                 expected: ">= 0",
             });
         }
@@ -197,6 +208,9 @@ pub struct GoalInput<'a> {
     /// The horizon `tau` (s); every obstacle must be lifted over the same horizon.
     pub tau: f64,
     pub params: GoalParams,
+    /// The agent's avoidance action in its previous iteration, kept against a static
+    /// obstacle within `params.hysteresis`; `None` for no hysteresis.
+    pub previous_action: Option<AvoidanceAction>,
 }
 
 impl GoalInput<'_> {
@@ -361,7 +375,9 @@ pub fn intermediate_goal(input: &GoalInput<'_>) -> Result<IntermediateGoal, Goal
     };
     let (action, kind, p_int, deviation, t_min) = if obstacle.is_static() {
         let c = intermediate_goal_static(&frame, obstacle.base().vertices()).ok_or(no_plane)?;
-        (c.action, ObstacleKind::Static, c.p_int, c.vertex.cost, None)
+        let (action, p_int, cost) =
+            keep_previous_side(&frame, obstacle.base().vertices(), &c, input);
+        (action, ObstacleKind::Static, p_int, cost, None)
     } else {
         let c = intermediate_goal_dynamic(&frame, obstacle, &input.q_pref, tau).ok_or(no_plane)?;
         (
@@ -390,4 +406,39 @@ pub fn intermediate_goal(input: &GoalInput<'_>) -> Result<IntermediateGoal, Goal
         t_min,
         deviation: Some(deviation),
     })
+}
+
+/// Hysteresis on the static rule: the agent's previous avoidance action is kept while its
+/// tangent deviates from the best by at most `GoalParams::hysteresis`. Without it an
+/// agent near an obstacle's centre line, where (4-3) nearly ties, flips sides from one
+/// iteration to the next and stays in front of the obstacle (the deadlock the thesis
+/// attributes to local avoidance, 4-2-2). Returns `(action, p_int, signed cost)`.
+fn keep_previous_side(
+    frame: &BodyFrame,
+    vertices: &[Vec3],
+    best: &StaticChoice,
+    input: &GoalInput<'_>,
+) -> (AvoidanceAction, Vec3, f64) {
+    let chosen = (best.action, best.p_int, best.vertex.cost);
+    let Some(previous) = input.previous_action else {
+        return chosen;
+    };
+    if previous == best.action {
+        return chosen;
+    }
+    let Some((plane, side)) = previous.plane_side() else {
+        return chosen;
+    };
+    let Some(extremes) = plane_extremes(frame, vertices, &Vec3::zeros(), plane) else {
+        return chosen;
+    };
+    let vertex = match side {
+        Side::Positive => extremes.max,
+        Side::Negative => extremes.min,
+    };
+    if vertex.cost.abs() <= best.vertex.cost.abs() + input.params.hysteresis {
+        (previous, vertex.to_world(frame, plane), vertex.cost)
+    } else {
+        chosen
+    }
 }

@@ -30,6 +30,7 @@ fn input(obstacles: &[LiftedObstacle]) -> GoalInput<'_> {
         q_pref: Vec3::x(),
         tau: TAU,
         params: GoalParams::default(),
+        previous_action: None,
     }
 }
 
@@ -338,6 +339,7 @@ fn translated_goal_is_rotated_away_and_pushed_out_by_f_int() {
     inp.params = GoalParams {
         f_int: 1.5,
         alpha_r: 0.2,
+        ..GoalParams::default()
     };
     let g = intermediate_goal(&inp).unwrap();
     assert_eq!(g.action, AvoidanceAction::Left);
@@ -355,6 +357,7 @@ fn translated_goal_is_rotated_away_and_pushed_out_by_f_int() {
     inp.params = GoalParams {
         f_int: 1.0,
         alpha_r: 0.2,
+        ..GoalParams::default()
     };
     let g = intermediate_goal(&inp).unwrap();
     let t = g.p_int_translated;
@@ -529,7 +532,8 @@ proptest! {
             obstacles: &obs,
             q_pref: frame.x(),
             tau: TAU,
-            params: GoalParams { f_int, alpha_r },
+            params: GoalParams { f_int, alpha_r, ..GoalParams::default() },
+            previous_action: None,
         };
         let g = match intermediate_goal(&inp) {
             Ok(g) => g,
@@ -587,4 +591,34 @@ proptest! {
         prop_assert_eq!(g.seed_time, t_min);
         prop_assert!(g.action != AvoidanceAction::Direct);
     }
+}
+
+#[test]
+fn the_previous_side_is_kept_within_the_hysteresis_and_dropped_beyond_it() {
+    // A box slightly wider to the left: Right is best by a small margin.
+    let obs = [fixed([3.0, -1.0, -1.0], [4.0, 1.2, 1.0])];
+    let fresh = intermediate_goal(&input(&obs)).unwrap();
+    assert_eq!(fresh.action, AvoidanceAction::Right);
+    let mut keep = input(&obs);
+    keep.previous_action = Some(AvoidanceAction::Left);
+    let kept = intermediate_goal(&keep).unwrap();
+    assert_eq!(
+        kept.action,
+        AvoidanceAction::Left,
+        "within 0.1 rad of the best"
+    );
+    assert!(kept.p_int.y > 1.0, "the left tangent: {:?}", kept.p_int);
+    keep.params.hysteresis = 0.0;
+    assert_eq!(
+        intermediate_goal(&keep).unwrap().action,
+        AvoidanceAction::Right
+    );
+    // Far worse sides are not kept: a box reaching far to the left.
+    let wide = [fixed([3.0, -1.0, -1.0], [4.0, 6.0, 1.0])];
+    let mut far = input(&wide);
+    far.previous_action = Some(AvoidanceAction::Left);
+    assert_eq!(
+        intermediate_goal(&far).unwrap().action,
+        AvoidanceAction::Right
+    );
 }
