@@ -1,0 +1,245 @@
+//! The membership invariants over many seeds and fault patterns: loss up to 30 %,
+//! latency jitter beyond a round (late messages), partitions and crashes by schedule.
+//!
+//! * no agent in two teams: at every observation tick, no alive agent is in the views
+//!   of two different teams (checked during the faults too);
+//! * after messages flow again (faults over, agents hold still), the alive members of
+//!   every team agree on its members within two iterations;
+//! * a merge is reported by both teams or by neither.
+//!
+//! A failing case prints its seed; `scenario(seed)` replays it.
+
+mod common;
+
+use std::collections::BTreeSet;
+
+use common::*;
+use geom::Vec3;
+use protocol::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Faults end here; the agents stop moving.
+const FAULTS_END: f64 = 6.0;
+/// Two iterations later the views must agree.
+const AGREED_FROM: f64 = FAULTS_END + 2.0;
+const END: f64 = 11.0;
+
+#[derive(Debug, Default, Clone, Copy)]
+struct Tally {
+    splits: u64,
+    merges: u64,
+    merge_aborts: u64,
+    reconciliations: u64,
+    dropped: u64,
+    resent: u64,
+}
+
+fn scenario(seed: u64) -> (World, String) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n: AgentId = rng.random_range(4..=8);
+    // Initial teams: consecutive ids in one to three groups.
+    let cuts: BTreeSet<AgentId> = (0..rng.random_range(0..=2))
+        .map(|_| rng.random_range(2..=n))
+        .collect();
+    let mut teams: Vec<Vec<AgentId>> = vec![Vec::new()];
+    for id in 1..=n {
+        if cuts.contains(&id) {
+            teams.push(Vec::new());
+        }
+        if let Some(t) = teams.last_mut() {
+            t.push(id);
+        }
+    }
+    let mut agents = Vec::new();
+    for t in &teams {
+        for &id in t {
+            let p = Vec3::new(rng.random_range(0.0..3.0), rng.random_range(4.0..11.0), 6.0);
+            agents.push((config(id, t, 6.0), p));
+        }
+    }
+    let loss = [0.0, 0.1, 0.2, 0.3][rng.random_range(0..4)];
+    let mut radio = Radio {
+        r_c: rng.random_range(3.0..5.0),
+        loss,
+        loss_until: FAULTS_END,
+        latency: 0.005,
+        jitter: rng.random_range(0.0..0.08),
+        partitions: Vec::new(),
+        crashes: Vec::new(),
+    };
+    for _ in 0..rng.random_range(0..=2) {
+        let from = rng.random_range(0.5..4.5);
+        let until = rng.random_range(from..FAULTS_END);
+        let side: BTreeSet<AgentId> = (1..=n).filter(|_| rng.random_bool(0.5)).collect();
+        radio.partitions.push(Partition {
+            from,
+            until,
+            side,
+            one_way: rng.random_bool(0.3),
+        });
+    }
+    if rng.random_bool(0.3) {
+        radio
+            .crashes
+            .push((rng.random_range(1..=n), rng.random_range(0.5..FAULTS_END)));
+    }
+    let reference = Reference::Fixed {
+        position: Vec3::new(14.0, 7.5, 6.0),
+    };
+    let obstacle = rng.random_bool(0.5);
+    let desc = format!(
+        "seed {seed}: n={n} teams={teams:?} loss={loss} jitter={:.3} r_c={:.2} partitions={:?} crashes={:?} obstacle={obstacle}",
+        radio.jitter, radio.r_c, radio.partitions, radio.crashes
+    );
+    let mut w = World::new(agents, &reference, radio, seed);
+    if obstacle {
+        w.obstacles
+            .push(cuboid(1, [6.0, 6.0, 3.0], [8.0, 9.0, 9.0]));
+    }
+    w.speed = 1.0;
+    (w, desc)
+}
+
+fn run(seed: u64, tally: &mut Tally) {
+    let (mut w, desc) = scenario(seed);
+    let mut failure: Option<String> = None;
+    w.run_until(FAULTS_END, |w| {
+        if failure.is_none() {
+            failure = w.check_no_agent_in_two_teams().err();
+        }
+    });
+    w.speed = 0.0;
+    w.run_until(END, |w| {
+        if failure.is_none() {
+            failure = w.check_no_agent_in_two_teams().err();
+        }
+        if failure.is_none() && w.t >= AGREED_FROM {
+            failure = w.check_views_agree().err();
+        }
+    });
+    if failure.is_none() {
+        failure = w.check_merges_both_or_neither().err();
+    }
+    if let Some(f) = failure {
+        let events: Vec<String> = w
+            .log
+            .iter()
+            .filter(|l| !matches!(l.event, Event::Avoidance { .. } | Event::Dropped { .. }))
+            .map(|l| format!("{:.3} {} {:?}", l.t, l.agent, l.event))
+            .collect();
+        panic!("{desc}\n{f}\n{}", events.join("\n"));
+    }
+    for n in &w.nodes {
+        let s = n.agent.stats();
+        tally.splits += s.splits;
+        tally.merges += s.merges;
+        tally.merge_aborts += s.merge_aborts;
+        tally.reconciliations += s.reconciliations;
+        tally.dropped += s.dropped.values().sum::<u64>();
+        tally.resent += s.items_resent;
+    }
+}
+
+#[test]
+fn membership_invariants_hold_under_loss_jitter_partitions_and_crashes() {
+    let mut tally = Tally::default();
+    for seed in 0..100 {
+        run(seed, &mut tally);
+    }
+    eprintln!("{tally:?}");
+    // The scenarios exercise what they are meant to.
+    assert!(
+        tally.splits > 0 && tally.merges > 0 && tally.reconciliations > 0,
+        "{tally:?}"
+    );
+    assert!(tally.resent > 0, "anti-entropy was exercised: {tally:?}");
+}
+
+/// Two teams of two side by side that want to merge (as in `behaviour`).
+fn two_pairs(radio: Radio, seed: u64) -> World {
+    let a = [1, 2];
+    let b = [3, 4];
+    let agents = vec![
+        (config(1, &a, 6.0), Vec3::new(2.0, 7.0, 6.0)),
+        (config(2, &a, 6.0), Vec3::new(2.0, 8.0, 6.0)),
+        (config(3, &b, 6.0), Vec3::new(2.0, 9.5, 6.0)),
+        (config(4, &b, 6.0), Vec3::new(2.0, 10.5, 6.0)),
+    ];
+    let reference = Reference::Fixed {
+        position: Vec3::new(14.0, 9.0, 6.0),
+    };
+    World::new(agents, &reference, radio, seed)
+}
+
+fn merged_into_one(w: &World) -> bool {
+    let teams = w.teams();
+    teams.len() == 1
+        && teams
+            .values()
+            .all(|m| m.iter().all(|(_, v)| v == &vec![1, 2, 3, 4]))
+}
+
+#[test]
+fn merge_handshake_commits_on_both_sides_under_thirty_percent_loss() {
+    for seed in 0..40 {
+        let mut radio = Radio::ideal(3.0);
+        radio.loss = 0.3;
+        radio.loss_until = f64::INFINITY;
+        radio.jitter = 0.03;
+        let mut w = two_pairs(radio, seed);
+        let mut failure = None;
+        w.run_until(10.0, |w| {
+            if failure.is_none() {
+                failure = w.check_no_agent_in_two_teams().err();
+            }
+        });
+        assert_eq!(failure, None, "seed {seed}");
+        w.check_merges_both_or_neither()
+            .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        assert!(merged_into_one(&w), "seed {seed}: {:?}", w.teams());
+    }
+}
+
+/// The two-generals corner: the radio between the teams is cut at every moment of the
+/// handshake window (proposal in iteration 1, commit decision in iteration 2), both
+/// ways or one way, and restored 1.5 s later. Whatever each side decided, no agent is ever in two teams,
+/// views agree two iterations after the radio is back, and the teams end up merged.
+#[test]
+fn radio_cut_anywhere_in_the_merge_handshake_is_reconciled() {
+    let mut half = 0;
+    let mut cuts = 0;
+    for (t_cut, one_way) in (0..250).flat_map(|i| {
+        [
+            (1.2 + 0.005 * i as f64, false),
+            (1.2 + 0.005 * i as f64, true),
+        ]
+    }) {
+        let mut radio = Radio::ideal(3.0);
+        // One way: team {1, 2} still hears {3, 4} but is no longer heard.
+        radio.partitions.push(Partition {
+            from: t_cut,
+            until: t_cut + 1.5,
+            side: BTreeSet::from([1, 2]),
+            one_way,
+        });
+        let heal = t_cut + 1.5;
+        let mut w = two_pairs(radio, 11);
+        let mut failure = None;
+        w.run_until(12.0, |w| {
+            if failure.is_none() {
+                failure = w.check_no_agent_in_two_teams().err();
+            }
+            if failure.is_none() && w.t >= heal + 2.0 {
+                failure = w.check_views_agree().err();
+            }
+        });
+        assert_eq!(failure, None, "cut at {t_cut} (one way: {one_way})");
+        if w.check_merges_both_or_neither().is_err() {
+            half += 1;
+        }
+        assert!(merged_into_one(&w), "cut at {t_cut}: {:?}", w.teams());
+        cuts += 1;
+    }
+    eprintln!("{cuts} cut times, {half} one-sided commits (reconciled)");
+}
