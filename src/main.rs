@@ -35,6 +35,20 @@ enum Command {
         #[arg(long)]
         input: PathBuf,
     },
+    /// Runs a scenario (every variant of its sweep) and writes metrics and traces.
+    Run {
+        /// The scenario (see configs/scenarios/).
+        scenario: PathBuf,
+        /// Report directory; default reports/<scenario name>/.
+        #[arg(long)]
+        report: Option<PathBuf>,
+        /// Run only this variant of the sweep.
+        #[arg(long)]
+        only: Option<usize>,
+        /// Seed instead of the scenario's.
+        #[arg(long)]
+        seed: Option<u64>,
+    },
     /// Medians of the hot paths in microseconds, measured in-process.
     Bench {
         /// Print one JSON object instead of a table.
@@ -49,6 +63,17 @@ fn main() -> ExitCode {
         Command::Region { input } => cmd::region::run(&input),
         Command::Formation { input } => cmd::formation::run(&input),
         Command::Bench { json } => cmd::bench::run(json),
+        Command::Run {
+            scenario,
+            report,
+            only,
+            seed,
+        } => cmd::run::run(&cmd::run::RunArgs {
+            scenario,
+            report,
+            only,
+            seed,
+        }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -34,6 +34,8 @@ pub fn run(json: bool) -> anyhow::Result<()> {
     let mut out: BTreeMap<String, f64> = BTreeMap::new();
     region_benches(&mut out)?;
     super::bench_formation::formation_benches(&mut out);
+    planner_benches(&mut out);
+    iteration_benches(&mut out)?;
     let text = if json {
         serde_json::to_string(&out)?
     } else {
@@ -51,6 +53,7 @@ fn view(scene: &Scene) -> AgentView<'_> {
         reference: scene.reference,
         preferred_velocity: (scene.reference - scene.position).normalize() * 2.0,
         obstacles: &scene.obstacles,
+        previous_action: None,
     }
 }
 
@@ -97,5 +100,42 @@ fn region_benches(out: &mut BTreeMap<String, f64>) -> anyhow::Result<()> {
             black_box(intersection_size(&a, &b, &mut scratch, &mut ws).ok());
         }),
     );
+    Ok(())
+}
+
+fn planner_benches(out: &mut BTreeMap<String, f64>) {
+    // One drone's ORCA step among 16 neighbours and three boxes, one of them moving.
+    let scene = planner::bench_scene_16_neighbours();
+    let obstacles = scene.obstacles();
+    let mut p = scene.planner();
+    out.insert(
+        "orca_16_neighbours_us".into(),
+        median_us(20_000, || {
+            black_box(scene.plan(&mut p, &obstacles));
+        }),
+    );
+}
+
+/// One agent's whole iteration (obstacle consensus, GDOFCR, intersections, split or
+/// merge, formation, assignment), compute only: the median over every agent and
+/// iteration of an embedded run, as the simulator measures it around the agent's
+/// `handle` calls. Four agents: the frontal start of thesis-static; sixteen: one 4x4x1
+/// team in the same world.
+fn iteration_benches(out: &mut BTreeMap<String, f64>) -> anyhow::Result<()> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/scenarios");
+    for (key, file, offset) in [
+        ("iteration_4_agents_us", "thesis-static.toml", 6),
+        ("iteration_16_agents_us", "sixteen-static.toml", 0),
+    ] {
+        let path = root.join(file);
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let scenario =
+            sim::Scenario::from_toml_str(&text).with_context(|| path.display().to_string())?;
+        let run = sim::run_scenario(&scenario, offset, scenario.seed)?;
+        if let Some(median) = run.metrics.compute_us_per_agent_iteration.median {
+            out.insert(key.into(), median);
+        }
+    }
     Ok(())
 }

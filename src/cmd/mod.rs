@@ -4,6 +4,7 @@ pub mod bench;
 pub mod bench_formation;
 pub mod formation;
 pub mod region;
+pub mod run;
 
 use std::io::Write;
 

@@ -1,0 +1,107 @@
+//! Exact collision tests between the drones' cylinders (thesis 2-1-1: radius `r`,
+//! height `2h`, upright and non-rotating) and between a cylinder and a convex obstacle.
+//!
+//! Shapes touching on their boundary do not collide; any overlap of positive depth does.
+
+use geom::{MinNormWorkspace, RobotShape, Vec3};
+use nalgebra::Vector2;
+
+/// Whether the cylinders of two drones at `a` and `b` overlap: their vertical extents
+/// overlap (`|dz| < 2h`) and their discs do (`|dxy| < 2r`).
+pub fn robots_collide(a: &Vec3, b: &Vec3, shape: RobotShape) -> bool {
+    let d = a - b;
+    d.z.abs() < 2.0 * shape.half_height && d.xy().norm() < 2.0 * shape.radius
+}
+
+/// Horizontal distance from the cylinder's axis at `centre` to the part of the convex
+/// hull of `vertices + offset` within the cylinder's vertical extent
+/// `[centre.z - h, centre.z + h]`; infinite when the hull does not reach that slab.
+///
+/// Exact: the section of a convex hull of points by a horizontal slab is the hull of the
+/// points inside the slab and of the crossings of every segment between two points with
+/// the slab's two planes; the cylinder meets the obstacle iff the disc of radius `r` at
+/// the axis meets the projection of that section, i.e. iff this distance is below `r`.
+pub fn slab_section_distance(
+    centre: &Vec3,
+    half_height: f64,
+    vertices: &[Vec3],
+    offset: &Vec3,
+    points: &mut Vec<Vector2<f64>>,
+    workspace: &mut MinNormWorkspace<2>,
+) -> f64 {
+    let lo = centre.z - half_height;
+    let hi = centre.z + half_height;
+    let axis = centre.xy();
+    points.clear();
+    for (i, vi) in vertices.iter().enumerate() {
+        let a = vi + offset;
+        if (lo..=hi).contains(&a.z) {
+            points.push(a.xy() - axis);
+        }
+        for vj in &vertices[i + 1..] {
+            let b = vj + offset;
+            for plane in [lo, hi] {
+                let (da, db) = (a.z - plane, b.z - plane);
+                if da * db < 0.0 {
+                    let s = da / (da - db);
+                    points.push((a + (b - a) * s).xy() - axis);
+                }
+            }
+        }
+    }
+    if points.is_empty() {
+        return f64::INFINITY;
+    }
+    workspace
+        .solve(points)
+        .map_or(f64::INFINITY, |m| m.distance)
+}
+
+/// Reusable buffers of the cylinder-obstacle test.
+#[derive(Debug, Default, Clone)]
+pub struct CollisionWorkspace {
+    points: Vec<Vector2<f64>>,
+    min_norm: MinNormWorkspace<2>,
+}
+
+impl CollisionWorkspace {
+    /// Whether the drone's cylinder at `centre` overlaps the convex hull of
+    /// `vertices + offset` (see [`slab_section_distance`]).
+    pub fn robot_hits_obstacle(
+        &mut self,
+        centre: &Vec3,
+        shape: RobotShape,
+        vertices: &[Vec3],
+        offset: &Vec3,
+    ) -> bool {
+        slab_section_distance(
+            centre,
+            shape.half_height,
+            vertices,
+            offset,
+            &mut self.points,
+            &mut self.min_norm,
+        ) < shape.radius
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SHAPE: RobotShape = RobotShape {
+        radius: 0.25,
+        half_height: 0.1,
+    };
+
+    #[test]
+    fn robots_side_by_side_and_stacked() {
+        let o = Vec3::zeros();
+        assert!(robots_collide(&o, &Vec3::new(0.49, 0.0, 0.0), SHAPE));
+        assert!(!robots_collide(&o, &Vec3::new(0.5, 0.0, 0.0), SHAPE));
+        assert!(!robots_collide(&o, &Vec3::new(0.36, 0.36, 0.0), SHAPE)); // 0.509 apart
+        assert!(robots_collide(&o, &Vec3::new(0.0, 0.0, 0.19), SHAPE));
+        assert!(!robots_collide(&o, &Vec3::new(0.0, 0.0, 0.2), SHAPE));
+        assert!(!robots_collide(&o, &Vec3::new(0.1, 0.0, 0.25), SHAPE));
+    }
+}

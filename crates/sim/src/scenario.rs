@@ -1,0 +1,757 @@
+//! Scenario files (TOML): the swarm, its teams and references, the world, every method
+//! parameter with the thesis's defaults (5-1-1, 5-2-1), the radio and its faults, and an
+//! optional sweep over start positions, methods and obstacle consensus.
+//!
+//! Every table denies unknown keys; [`Scenario::validate`] checks ranges and names the
+//! key path of the first offending value (`scenario.agents[2].position: not finite`).
+
+use std::collections::BTreeSet;
+
+use formation::{FormationSettings, TemplateConfig, TemplateLibrary, TemplatesFile};
+use geom::Vec3;
+use net_emulator::{Fault, FaultEvent, RadioConfig};
+use protocol::{AgentId, Method, Reference};
+use serde::{Deserialize, Serialize};
+
+use crate::error::ScenarioError;
+
+/// A whole scenario as read from its TOML file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name; the default report directory is `reports/<name>/`.
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// Simulated time of one run (s).
+    pub duration: f64,
+    /// Seed of every random choice (the radio's loss, latency jitter, duplication).
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// Agents drop messages of other swarms.
+    #[serde(default = "default_swarm_id")]
+    pub swarm_id: u32,
+    #[serde(default)]
+    pub simulation: SimulationSettings,
+    #[serde(default)]
+    pub robot: RobotSettings,
+    #[serde(default)]
+    pub method: MethodSettings,
+    #[serde(default)]
+    pub planner: PlannerSettings,
+    /// Settings of the optimal formation state (4-18)-(4-20). Its `robot` is taken from
+    /// `[robot]`; setting it here as well is an error unless the two agree.
+    #[serde(default)]
+    pub formation: FormationSettings,
+    /// Template formations replacing the defaults of their team size (format of
+    /// `configs/templates.toml`).
+    #[serde(default)]
+    pub template: Vec<TemplateConfig>,
+    /// The radio; `range` is `r_C`.
+    #[serde(default = "default_radio")]
+    pub radio: RadioConfig,
+    /// The fault timeline (`[[faults]]`: partitions, loss, crashes and restarts).
+    #[serde(default)]
+    pub faults: Vec<FaultEvent>,
+    /// Axis-aligned bounds of the workspace (floor and ceiling); the regions are clipped
+    /// to it.
+    #[serde(default)]
+    pub workspace: Option<Workspace>,
+    #[serde(default)]
+    pub goal: GoalCriteria,
+    pub agents: Vec<AgentSpec>,
+    pub teams: Vec<TeamSpec>,
+    #[serde(default)]
+    pub obstacles: Vec<ObstacleSpec>,
+    #[serde(default)]
+    pub sweep: Sweep,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+fn default_swarm_id() -> u32 {
+    1
+}
+
+/// The thesis's communication range `r_C = 3 m` (5-1-1) over the radio's own defaults.
+fn default_radio() -> RadioConfig {
+    RadioConfig {
+        range: 3.0,
+        ..RadioConfig::default()
+    }
+}
+
+/// The simulator's own steps.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimulationSettings {
+    /// Step of the motion integration (s).
+    pub motion_step: f64,
+    /// Rows per second of the trace and samples per second of the inter-agent distances.
+    pub trace_rate: f64,
+}
+
+impl Default for SimulationSettings {
+    fn default() -> Self {
+        Self {
+            motion_step: 0.01,
+            trace_rate: 10.0,
+        }
+    }
+}
+
+/// The drone: its cylinder (thesis 2-1-1) and its motion limits.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotSettings {
+    /// Radius `r` of the cylinder (m); about a Parrot Bebop 2.
+    pub radius: f64,
+    /// Half-height `h` of the cylinder (m).
+    pub half_height: f64,
+    /// `q_max` (m/s), thesis 5-1: 2 m/s.
+    pub max_speed: f64,
+    /// Largest change of velocity per second (m/s^2).
+    pub max_acceleration: f64,
+}
+
+impl Default for RobotSettings {
+    fn default() -> Self {
+        Self {
+            radius: 0.25,
+            half_height: 0.1,
+            max_speed: 2.0,
+            max_acceleration: 4.0,
+        }
+    }
+}
+
+impl RobotSettings {
+    pub fn shape(&self) -> geom::RobotShape {
+        geom::RobotShape {
+            radius: self.radius,
+            half_height: self.half_height,
+        }
+    }
+}
+
+/// Parameters of the method, thesis 5-1-1 and 5-2-1 defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MethodSettings {
+    /// `f_f` (Hz): rate of the whole method (consensus, split/merge, formation).
+    pub f_f: f64,
+    /// Duration of one flooding round (s).
+    pub round_duration: f64,
+    /// Prediction horizon `tau` (s).
+    pub tau: f64,
+    /// Visibility radius `r_B` (m).
+    pub r_b: f64,
+    /// Translation of the intermediate goal `f_int` (4-10).
+    pub f_int: f64,
+    /// Rotation `alpha_R` of the intermediate goal away from the obstacle (degrees).
+    pub alpha_r_deg: f64,
+    /// Extra dilation `alpha_d >= 1` of the obstacles in the regions.
+    pub alpha_d: f64,
+    /// Values of `alpha_d` tried in turn when the nominal one fails (4-2-3).
+    pub alpha_d_relaxations: Vec<f64>,
+    /// `d_p` of (2-1) (m).
+    pub d_p: f64,
+}
+
+impl Default for MethodSettings {
+    fn default() -> Self {
+        let region = regions::gdofcr::RegionParams::default();
+        Self {
+            f_f: 1.0,
+            round_duration: 0.05,
+            tau: 3.0,
+            r_b: 6.0,
+            f_int: 1.0,
+            alpha_r_deg: region.alpha_r.to_degrees(),
+            alpha_d: region.alpha_d,
+            alpha_d_relaxations: region.alpha_d_relaxations,
+            d_p: 1.0,
+        }
+    }
+}
+
+/// The local planner on each drone (reciprocal collision avoidance).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerSettings {
+    /// Rate of the planner and of the drone's observations to its agent (Hz), thesis: 5.
+    pub rate: f64,
+    /// Horizon against other drones (s).
+    pub time_horizon: f64,
+    /// Horizon against obstacles (s).
+    pub obstacle_time_horizon: f64,
+    /// Other drones closer than this are the planner's neighbours (m).
+    pub neighbour_distance: f64,
+    /// Distance to the target below which the preferred speed drops linearly (m).
+    pub slow_radius: f64,
+}
+
+impl Default for PlannerSettings {
+    fn default() -> Self {
+        Self {
+            rate: 5.0,
+            time_horizon: 2.0,
+            obstacle_time_horizon: 1.0,
+            neighbour_distance: 5.0,
+            slow_radius: 1.0,
+        }
+    }
+}
+
+/// Axis-aligned bounds of the workspace.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Workspace {
+    pub min: Vec3,
+    pub max: Vec3,
+}
+
+/// When a run counts as reaching its goal, and when as deadlocked.
+///
+/// Success: at some motion step before the end, for every initial team, the centroid of its
+/// agents is within `centroid_tolerance` of the team's reference at that time and every
+/// one of its agents within `agent_tolerance`. Deadlock: no success, and the centroid of
+/// some initial team moved less than `deadlock_distance` over the last `deadlock_window`
+/// seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GoalCriteria {
+    pub centroid_tolerance: f64,
+    pub agent_tolerance: f64,
+    pub deadlock_window: f64,
+    pub deadlock_distance: f64,
+}
+
+impl Default for GoalCriteria {
+    fn default() -> Self {
+        Self {
+            centroid_tolerance: 1.0,
+            agent_tolerance: 2.0,
+            deadlock_window: 5.0,
+            deadlock_distance: 0.5,
+        }
+    }
+}
+
+/// One drone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentSpec {
+    pub id: AgentId,
+    /// Start position before the sweep's offset (m).
+    pub position: Vec3,
+}
+
+/// A team at the start, with its reference `p_r,k(t)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TeamSpec {
+    pub members: Vec<AgentId>,
+    pub reference: Reference,
+}
+
+/// A convex obstacle: an axis-aligned box (`min`, `max`) or the hull of `vertices`, and
+/// how it moves.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleSpec {
+    #[serde(default)]
+    pub name: String,
+    #[serde(default)]
+    pub min: Option<Vec3>,
+    #[serde(default)]
+    pub max: Option<Vec3>,
+    #[serde(default)]
+    pub vertices: Option<Vec<Vec3>>,
+    #[serde(default)]
+    pub motion: ObstacleMotion,
+}
+
+/// How an obstacle moves: by a translation of the shape as given.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ObstacleMotion {
+    #[default]
+    Static,
+    /// Constant velocity from time 0 (m/s).
+    ConstantVelocity { velocity: Vec3 },
+    /// Piecewise-linear translation through `(time, offset)` points, sorted by time;
+    /// held before the first and after the last.
+    Waypoints { points: Vec<(f64, Vec3)> },
+}
+
+/// Variants of the scenario: every combination of method, obstacle consensus and start
+/// offset, in that nesting order (offsets innermost).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Sweep {
+    /// Offsets added to every agent's start position (the thesis's 13 start centres).
+    pub start_offsets: Vec<Vec3>,
+    pub methods: Vec<Method>,
+    /// Thesis 5-3: with and without the consensus on obstacles.
+    pub obstacle_consensus: Vec<bool>,
+}
+
+impl Default for Sweep {
+    fn default() -> Self {
+        Self {
+            start_offsets: vec![Vec3::zeros()],
+            methods: vec![Method::Gdofcr],
+            obstacle_consensus: vec![true],
+        }
+    }
+}
+
+/// One run of a scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Variant {
+    pub index: usize,
+    pub method: Method,
+    pub obstacle_consensus: bool,
+    pub start_offset: Vec3,
+}
+
+impl Variant {
+    /// A file-name-safe label, e.g. `03-gdofcr` or `00-original-nocons`.
+    pub fn label(&self) -> String {
+        let method = match self.method {
+            Method::Gdofcr => "gdofcr",
+            Method::Original => "original",
+        };
+        let cons = if self.obstacle_consensus {
+            ""
+        } else {
+            "-nocons"
+        };
+        format!("{:02}-{method}{cons}", self.index)
+    }
+}
+
+impl Scenario {
+    /// Parses and validates a scenario.
+    pub fn from_toml_str(text: &str) -> Result<Self, ScenarioError> {
+        let scenario: Self = toml::from_str(text).map_err(|e| {
+            // One line: where, then what (toml's own display spans several lines).
+            let message = e.message().trim().to_string();
+            ScenarioError::Parse(match e.span() {
+                Some(span) => {
+                    let before = &text[..span.start.min(text.len())];
+                    let line = before.matches('\n').count() + 1;
+                    let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+                    format!("line {line}, column {column}: {message}")
+                }
+                None => message,
+            })
+        })?;
+        scenario.validate()?;
+        Ok(scenario)
+    }
+
+    /// Every variant, in index order.
+    pub fn variants(&self) -> Vec<Variant> {
+        let mut out = Vec::new();
+        for &method in &self.sweep.methods {
+            for &obstacle_consensus in &self.sweep.obstacle_consensus {
+                for &start_offset in &self.sweep.start_offsets {
+                    out.push(Variant {
+                        index: out.len(),
+                        method,
+                        obstacle_consensus,
+                        start_offset,
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    /// The template library: the thesis's defaults with the sizes of `[[template]]`
+    /// replaced.
+    pub fn template_library(&self) -> Result<TemplateLibrary, ScenarioError> {
+        let mut lib = TemplateLibrary::thesis_defaults();
+        if !self.template.is_empty() {
+            let file = TemplatesFile {
+                template: self.template.clone(),
+            };
+            lib.apply(&file)
+                .map_err(|e| ScenarioError::invalid("scenario.template", e.to_string()))?;
+        }
+        Ok(lib)
+    }
+
+    /// The regions' parameters of every agent.
+    pub fn region_params(&self) -> regions::gdofcr::RegionParams {
+        let m = &self.method;
+        regions::gdofcr::RegionParams {
+            tau: m.tau,
+            r_b: m.r_b,
+            q_max: self.robot.max_speed,
+            robot: self.robot.shape(),
+            alpha_d: m.alpha_d,
+            f_int: m.f_int,
+            alpha_r: m.alpha_r_deg.to_radians(),
+            d_p: m.d_p,
+            world_bounds: self.workspace.map(|w| (w.min, w.max)),
+            alpha_d_relaxations: m.alpha_d_relaxations.clone(),
+            ..regions::gdofcr::RegionParams::default()
+        }
+    }
+
+    /// The formation settings with the scenario's robot.
+    pub fn formation_settings(&self) -> FormationSettings {
+        let mut f = self.formation.clone();
+        f.robot = formation::RobotShape {
+            radius: self.robot.radius,
+            half_height: self.robot.half_height,
+        };
+        f
+    }
+
+    /// Checks every range and cross-reference; the error names the key path.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        if self.name.trim().is_empty() {
+            return Err(bad("scenario.name", "must not be empty"));
+        }
+        if !self
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
+            return Err(bad(
+                "scenario.name",
+                format!("{:?}: only ASCII letters, digits, '-' and '_'", self.name),
+            ));
+        }
+        positive("scenario.duration", self.duration)?;
+
+        let s = &self.simulation;
+        positive("scenario.simulation.motion_step", s.motion_step)?;
+        if s.motion_step > 0.1 {
+            return Err(bad(
+                "scenario.simulation.motion_step",
+                format!("at most 0.1 s, got {}", s.motion_step),
+            ));
+        }
+        positive("scenario.simulation.trace_rate", s.trace_rate)?;
+        multiple_of_step(
+            "scenario.simulation.trace_rate",
+            s.trace_rate,
+            s.motion_step,
+        )?;
+
+        let r = &self.robot;
+        positive("scenario.robot.radius", r.radius)?;
+        positive("scenario.robot.half_height", r.half_height)?;
+        positive("scenario.robot.max_speed", r.max_speed)?;
+        positive("scenario.robot.max_acceleration", r.max_acceleration)?;
+
+        let m = &self.method;
+        positive("scenario.method.f_f", m.f_f)?;
+        positive("scenario.method.round_duration", m.round_duration)?;
+        if m.round_duration > 1.0 / m.f_f {
+            return Err(bad(
+                "scenario.method.round_duration",
+                format!(
+                    "{} s is longer than an iteration (1/f_f = {} s)",
+                    m.round_duration,
+                    1.0 / m.f_f
+                ),
+            ));
+        }
+        positive("scenario.method.tau", m.tau)?;
+        positive("scenario.method.r_b", m.r_b)?;
+        positive("scenario.method.f_int", m.f_int)?;
+        finite("scenario.method.alpha_r_deg", m.alpha_r_deg)?;
+        if !(0.0..90.0).contains(&m.alpha_r_deg) {
+            return Err(bad(
+                "scenario.method.alpha_r_deg",
+                format!("must be in [0, 90), got {}", m.alpha_r_deg),
+            ));
+        }
+        at_least("scenario.method.alpha_d", m.alpha_d, 1.0)?;
+        for (i, a) in m.alpha_d_relaxations.iter().enumerate() {
+            at_least(
+                &format!("scenario.method.alpha_d_relaxations[{i}]"),
+                *a,
+                1.0,
+            )?;
+        }
+        positive("scenario.method.d_p", m.d_p)?;
+
+        let p = &self.planner;
+        positive("scenario.planner.rate", p.rate)?;
+        multiple_of_step("scenario.planner.rate", p.rate, s.motion_step)?;
+        positive("scenario.planner.time_horizon", p.time_horizon)?;
+        positive(
+            "scenario.planner.obstacle_time_horizon",
+            p.obstacle_time_horizon,
+        )?;
+        positive("scenario.planner.neighbour_distance", p.neighbour_distance)?;
+        positive("scenario.planner.slow_radius", p.slow_radius)?;
+
+        let default_robot = formation::RobotShape::default();
+        let f_robot = self.formation.robot;
+        if f_robot != default_robot
+            && (f_robot.radius != r.radius || f_robot.half_height != r.half_height)
+        {
+            return Err(bad(
+                "scenario.formation.robot",
+                "set the robot's size in [robot]",
+            ));
+        }
+        finite(
+            "scenario.formation.preferred_scale",
+            self.formation.preferred_scale,
+        )?;
+        positive(
+            "scenario.formation.preferred_scale",
+            self.formation.preferred_scale,
+        )?;
+        self.template_library()?;
+
+        // The radio checks its table and the timeline itself; its keys are relative.
+        net_emulator::Radio::new(self.radio.clone(), self.faults.clone(), self.seed).map_err(
+            |e| {
+                let text = e.to_string();
+                let reason = text
+                    .strip_prefix(&format!("{}: ", e.key()))
+                    .unwrap_or(&text)
+                    .to_string();
+                bad(format!("scenario.{}", e.key()), reason)
+            },
+        )?;
+
+        if let Some(w) = &self.workspace {
+            vec3("scenario.workspace.min", &w.min)?;
+            vec3("scenario.workspace.max", &w.max)?;
+            for k in 0..3 {
+                if w.max[k] <= w.min[k] {
+                    return Err(bad(
+                        "scenario.workspace.max",
+                        format!("must exceed min in every coordinate (axis {k})"),
+                    ));
+                }
+            }
+        }
+
+        let g = &self.goal;
+        positive("scenario.goal.centroid_tolerance", g.centroid_tolerance)?;
+        positive("scenario.goal.agent_tolerance", g.agent_tolerance)?;
+        positive("scenario.goal.deadlock_window", g.deadlock_window)?;
+        positive("scenario.goal.deadlock_distance", g.deadlock_distance)?;
+
+        if self.agents.is_empty() {
+            return Err(bad("scenario.agents", "at least one agent"));
+        }
+        let mut ids = BTreeSet::new();
+        for (i, a) in self.agents.iter().enumerate() {
+            if !ids.insert(a.id) {
+                return Err(bad(
+                    format!("scenario.agents[{i}].id"),
+                    format!("{} is used twice", a.id),
+                ));
+            }
+            vec3(&format!("scenario.agents[{i}].position"), &a.position)?;
+        }
+        let mut seen = BTreeSet::new();
+        for (k, t) in self.teams.iter().enumerate() {
+            if t.members.is_empty() {
+                return Err(bad(format!("scenario.teams[{k}].members"), "empty team"));
+            }
+            for (j, id) in t.members.iter().enumerate() {
+                let key = format!("scenario.teams[{k}].members[{j}]");
+                if !ids.contains(id) {
+                    return Err(bad(key, format!("no agent has id {id}")));
+                }
+                if !seen.insert(*id) {
+                    return Err(bad(key, format!("agent {id} is in two teams")));
+                }
+            }
+            reference(&format!("scenario.teams[{k}].reference"), &t.reference)?;
+        }
+        if let Some(id) = ids.difference(&seen).next() {
+            return Err(bad("scenario.teams", format!("agent {id} is in no team")));
+        }
+
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let key = format!("scenario.obstacles[{i}]");
+            match (&o.min, &o.max, &o.vertices) {
+                (Some(lo), Some(hi), None) => {
+                    vec3(&format!("{key}.min"), lo)?;
+                    vec3(&format!("{key}.max"), hi)?;
+                    for k in 0..3 {
+                        if hi[k] <= lo[k] {
+                            return Err(bad(
+                                format!("{key}.max"),
+                                format!("must exceed min in every coordinate (axis {k})"),
+                            ));
+                        }
+                    }
+                }
+                (None, None, Some(v)) => {
+                    if v.len() < 4 {
+                        return Err(bad(
+                            format!("{key}.vertices"),
+                            format!("at least 4 points, got {}", v.len()),
+                        ));
+                    }
+                    for (j, p) in v.iter().enumerate() {
+                        vec3(&format!("{key}.vertices[{j}]"), p)?;
+                    }
+                    geom::ConvexPolytope3::from_vertices(v)
+                        .map_err(|e| bad(format!("{key}.vertices"), e.to_string()))?;
+                }
+                _ => {
+                    return Err(bad(
+                        key,
+                        "give either `min` and `max` (a box) or `vertices`",
+                    ));
+                }
+            }
+            match &o.motion {
+                ObstacleMotion::Static => {}
+                ObstacleMotion::ConstantVelocity { velocity } => {
+                    vec3(&format!("{key}.motion.velocity"), velocity)?;
+                }
+                ObstacleMotion::Waypoints { points } => {
+                    timed_points(&format!("{key}.motion.points"), points)?;
+                }
+            }
+        }
+
+        for (i, f) in self.faults.iter().enumerate() {
+            let nodes: Vec<AgentId> = match &f.fault {
+                Fault::Crash { node } | Fault::Restart { node } => vec![*node],
+                Fault::Partition { groups } => groups.iter().flatten().copied().collect(),
+                Fault::Heal | Fault::Loss { .. } => Vec::new(),
+            };
+            if let Some(n) = nodes.iter().find(|n| !ids.contains(n)) {
+                return Err(bad(
+                    format!("scenario.faults[{i}]"),
+                    format!("no agent has id {n}"),
+                ));
+            }
+        }
+
+        let sw = &self.sweep;
+        if sw.start_offsets.is_empty() {
+            return Err(bad("scenario.sweep.start_offsets", "at least one offset"));
+        }
+        for (i, o) in sw.start_offsets.iter().enumerate() {
+            vec3(&format!("scenario.sweep.start_offsets[{i}]"), o)?;
+        }
+        if sw.methods.is_empty() {
+            return Err(bad("scenario.sweep.methods", "at least one method"));
+        }
+        if sw.obstacle_consensus.is_empty() {
+            return Err(bad(
+                "scenario.sweep.obstacle_consensus",
+                "at least one value",
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn bad(key: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
+    ScenarioError::invalid(key, reason)
+}
+
+fn finite(key: &str, v: f64) -> Result<(), ScenarioError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(ScenarioError::invalid(key, format!("not finite ({v})")))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<(), ScenarioError> {
+    finite(key, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(ScenarioError::invalid(
+            key,
+            format!("must be positive, got {v}"),
+        ))
+    }
+}
+
+fn at_least(key: &str, v: f64, min: f64) -> Result<(), ScenarioError> {
+    finite(key, v)?;
+    if v >= min {
+        Ok(())
+    } else {
+        Err(ScenarioError::invalid(
+            key,
+            format!("must be at least {min}, got {v}"),
+        ))
+    }
+}
+
+fn vec3(key: &str, v: &Vec3) -> Result<(), ScenarioError> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(ScenarioError::invalid(
+            key,
+            format!("not finite ([{}, {}, {}])", v.x, v.y, v.z),
+        ))
+    }
+}
+
+/// A rate whose period is a whole number of motion steps.
+fn multiple_of_step(key: &str, rate: f64, step: f64) -> Result<(), ScenarioError> {
+    let steps = 1.0 / (rate * step);
+    if steps < 1.0 - 1e-9 || (steps - steps.round()).abs() > 1e-6 {
+        return Err(ScenarioError::invalid(
+            key,
+            format!("its period 1/{rate} s must be a whole number of motion steps ({step} s)"),
+        ));
+    }
+    Ok(())
+}
+
+fn timed_points(key: &str, points: &[(f64, Vec3)]) -> Result<(), ScenarioError> {
+    if points.is_empty() {
+        return Err(ScenarioError::invalid(key, "at least one point"));
+    }
+    let mut last = f64::NEG_INFINITY;
+    for (j, (t, p)) in points.iter().enumerate() {
+        finite(&format!("{key}[{j}].time"), *t)?;
+        vec3(&format!("{key}[{j}].position"), p)?;
+        if *t < last {
+            return Err(ScenarioError::invalid(
+                format!("{key}[{j}].time"),
+                "times must not decrease",
+            ));
+        }
+        last = *t;
+    }
+    Ok(())
+}
+
+fn reference(key: &str, r: &Reference) -> Result<(), ScenarioError> {
+    match r {
+        Reference::Fixed { position } => vec3(&format!("{key}.position"), position),
+        Reference::Setpoints { points } => timed_points(&format!("{key}.points"), points),
+        Reference::Circle {
+            centre,
+            radius,
+            speed,
+            phase,
+        } => {
+            vec3(&format!("{key}.centre"), centre)?;
+            positive(&format!("{key}.radius"), *radius)?;
+            finite(&format!("{key}.speed"), *speed)?;
+            finite(&format!("{key}.phase"), *phase)
+        }
+    }
+}

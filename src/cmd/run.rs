@@ -1,0 +1,162 @@
+//! `swarm run SCENARIO [--report DIR] [--only N] [--seed N]`: runs a scenario (every
+//! variant of its sweep, or one) in this process, prints a table of the runs and their
+//! summary, and writes `DIR/metrics.json`, `DIR/trace-<variant>.csv` and
+//! `DIR/events-<variant>.json` (default `DIR`: `reports/<scenario name>/`).
+
+use std::fmt::Write as _;
+use std::io::BufWriter;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use sim::metrics::{Aggregate, MetricsReport, RunMetrics};
+use sim::{Scenario, run_variants};
+
+/// The arguments of `swarm run`.
+pub struct RunArgs {
+    pub scenario: PathBuf,
+    pub report: Option<PathBuf>,
+    pub only: Option<usize>,
+    pub seed: Option<u64>,
+}
+
+/// Worker threads of a sweep: the machine's cores, at most two (the target machine).
+const WORKERS: usize = 2;
+
+pub fn run(args: &RunArgs) -> anyhow::Result<()> {
+    let path = &args.scenario;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let scenario = Scenario::from_toml_str(&text).with_context(|| format!("{}", path.display()))?;
+    let seed = args.seed.unwrap_or(scenario.seed);
+    let count = scenario.variants().len();
+    let variants: Vec<usize> = match args.only {
+        Some(n) if n >= count => {
+            bail!("--only {n}: the scenario has {count} variants (0..{count})")
+        }
+        Some(n) => vec![n],
+        None => (0..count).collect(),
+    };
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(WORKERS);
+
+    let started = Instant::now();
+    let results = run_variants(&scenario, &variants, seed, workers)
+        .with_context(|| format!("{}: run failed", path.display()))?;
+    let wall = started.elapsed().as_secs_f64();
+
+    let dir = args
+        .report
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("reports").join(&scenario.name));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for r in &results {
+        let label = r.variant.label();
+        let trace_path = dir.join(format!("trace-{label}.csv"));
+        let file = std::fs::File::create(&trace_path)
+            .with_context(|| format!("cannot create {}", trace_path.display()))?;
+        let mut out = BufWriter::new(file);
+        sim::trace::write_csv(&r.trace, &mut out)
+            .and_then(|()| std::io::Write::flush(&mut out))
+            .with_context(|| format!("cannot write {}", trace_path.display()))?;
+        let events_path = dir.join(format!("events-{label}.json"));
+        std::fs::write(&events_path, serde_json::to_string_pretty(&r.events)?)
+            .with_context(|| format!("cannot write {}", events_path.display()))?;
+    }
+    let report = MetricsReport::new(results.into_iter().map(|r| r.metrics).collect());
+    let metrics_path = dir.join("metrics.json");
+    std::fs::write(&metrics_path, serde_json::to_string_pretty(&report)?)
+        .with_context(|| format!("cannot write {}", metrics_path.display()))?;
+
+    let mut table = String::new();
+    writeln!(
+        table,
+        "{:<18} {:>7} {:>10} {:>9} {:>6} {:>6} {:>9} {:>8}",
+        "variant", "success", "t_goal[s]", "coll r/o", "splits", "merges", "max_teams", "deadlock"
+    )?;
+    for r in &report.runs {
+        writeln!(table, "{}", run_line(r))?;
+    }
+    writeln!(table)?;
+    for g in &report.summary.groups {
+        let cons = if g.obstacle_consensus {
+            ""
+        } else {
+            ", no obstacle consensus"
+        };
+        writeln!(
+            table,
+            "{}",
+            aggregate_line(&format!("{}{cons}", method_name(g.method)), &g.aggregate)
+        )?;
+    }
+    writeln!(table, "{}", aggregate_line("all", &report.summary.all))?;
+    let failed: Vec<&RunMetrics> = report.runs.iter().filter(|r| !r.success).collect();
+    for r in failed {
+        writeln!(
+            table,
+            "not reached: rerun with `swarm run {} --only {} --seed {}`",
+            path.display(),
+            r.variant,
+            r.seed
+        )?;
+    }
+    write!(
+        table,
+        "{} runs of {} s simulated in {wall:.2} s wall; report in {}",
+        report.runs.len(),
+        scenario.duration,
+        dir.display()
+    )?;
+    super::print_stdout(&table)
+}
+
+fn method_name(m: sim::Method) -> &'static str {
+    match m {
+        sim::Method::Gdofcr => "gdofcr",
+        sim::Method::Original => "original",
+    }
+}
+
+fn run_line(r: &RunMetrics) -> String {
+    format!(
+        "{:<18} {:>7} {:>10} {:>9} {:>6} {:>6} {:>9} {:>8}",
+        r.label,
+        if r.success { "yes" } else { "no" },
+        r.time_to_goal_s
+            .map_or("-".to_string(), |t| format!("{t:.2}")),
+        format!(
+            "{}/{}",
+            r.collisions.robot_robot, r.collisions.robot_obstacle
+        ),
+        r.splits,
+        r.merges,
+        r.max_teams,
+        if r.deadlock { "yes" } else { "no" },
+    )
+}
+
+fn aggregate_line(name: &str, a: &Aggregate) -> String {
+    let d = &a.inter_agent_distance_m;
+    let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
+    format!(
+        "{name}: {} runs, success {:.0} %, collisions {}/{}, deadlocks {}, time to goal {} s, \
+         inter-agent distance mean {} max {} min {} std {} m, split {:.1} s, broken {:.1} s, \
+         compute median {} us p99 {} us per agent iteration",
+        a.runs,
+        100.0 * a.success_rate,
+        a.collisions.robot_robot,
+        a.collisions.robot_obstacle,
+        a.deadlocks,
+        f(a.time_to_goal_s),
+        f(d.mean),
+        f(d.max),
+        f(d.min),
+        f(d.std),
+        a.time_split_s,
+        a.time_broken_s,
+        f(a.compute_us_per_agent_iteration.median),
+        f(a.compute_us_per_agent_iteration.p99),
+    )
+}
