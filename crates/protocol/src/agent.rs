@@ -1209,7 +1209,9 @@ impl Agent {
         let in_next = |a: &AgentId| next.as_ref().is_some_and(|n| n.team.contains(*a));
         let keep = match &item {
             Item::Claim { agent, epoch, team } => {
-                if *epoch < k || *epoch > k + 1 {
+                // Our own claims are ours to make: a relayed one is at best an echo, and
+                // a forged one would stand (the first claim wins) against our decision.
+                if *agent == self.config.id || *epoch < k || *epoch > k + 1 {
                     false
                 } else {
                     self.claims.insert(*epoch, *agent, *team);
@@ -1280,12 +1282,11 @@ impl Agent {
         let g = self.schedule.global_round(s);
         let timeout = self.neighbour_timeout();
         let fresh = |h: &Heard| g.saturating_sub(h.round) <= timeout;
-        let list: Vec<AgentId> = self
-            .heard
-            .iter()
-            .filter(|(_, h)| fresh(h))
-            .map(|(a, _)| *a)
-            .collect();
+        // Only fresh entries are ever read: forget the rest, so that the map holds the
+        // agents heard within the timeout, not every sender id ever seen.
+        self.heard.retain(|_, h| fresh(h));
+        // At most as many as a receiver accepts (the lowest ids).
+        let list: Vec<AgentId> = self.heard.keys().copied().take(wire::limits::IDS).collect();
         if list != self.my_neighbours {
             self.my_neighbours = list.clone();
             self.store.offer(Item::Neighbours {
@@ -1312,12 +1313,19 @@ impl Agent {
         );
         let mut digest = std::mem::take(&mut self.digest_buf);
         self.store.digest(&mut digest);
+        // A receiver drops a message with a longer digest; the items past the cut only
+        // look missing to the neighbours, which resend them.
+        digest.truncate(wire::limits::DIGEST);
+        // `P^k` has the faces of all members' regions: a large team's can exceed what a
+        // receiver accepts, and the whole message would be dropped; then none is sent.
         let summary = self.own_summary.as_ref().and_then(|sum| {
-            let wanted = self.heard.values().any(|h| {
-                fresh(h)
-                    && h.team != self.team.id
-                    && !h.known_summaries.contains(&(sum.team, sum.epoch))
-            });
+            let fits = sum.rows.len() <= wire::limits::FACES;
+            let wanted = fits
+                && self.heard.values().any(|h| {
+                    fresh(h)
+                        && h.team != self.team.id
+                        && !h.known_summaries.contains(&(sum.team, sum.epoch))
+                });
             wanted.then(|| sum.clone())
         });
         let offers: Vec<MergeOffer> = self
@@ -1436,5 +1444,128 @@ fn reference_is_finite(r: &Reference) -> bool {
             speed,
             phase,
         } => fin(centre) && radius.is_finite() && speed.is_finite() && phase.is_finite(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn agent() -> Agent {
+        let mut a = Agent::new(
+            AgentConfig::with_defaults(2, vec![1, 2, 3]),
+            Reference::Fixed {
+                position: Vec3::new(14.0, 8.0, 6.0),
+            },
+        )
+        .unwrap();
+        a.handle(Input::Tick { now: 0.0 });
+        while a.poll_output().is_some() {}
+        a
+    }
+
+    fn hello(sender: AgentId, team: TeamId) -> Vec<u8> {
+        wire::encode(&Envelope {
+            version: wire::FORMAT_VERSION,
+            swarm: 0,
+            sender,
+            team,
+            epoch: 0,
+            round: 0,
+            body: Body::default(),
+        })
+        .unwrap()
+    }
+
+    fn sent(a: &mut Agent) -> Vec<Vec<u8>> {
+        let mut out = Vec::new();
+        while let Some(o) = a.poll_output() {
+            if let Output::Send { bytes } = o {
+                out.push(bytes);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_claim_for_us_made_by_another_agent_does_not_replace_our_own() {
+        let mut a = agent();
+        let forged = Item::Claim {
+            agent: 2,
+            epoch: 1,
+            team: TeamId(999),
+        };
+        let bytes = wire::encode(&Envelope {
+            version: wire::FORMAT_VERSION,
+            swarm: 0,
+            sender: 1,
+            team: a.team.id,
+            epoch: 0,
+            round: 0,
+            body: Body {
+                items: vec![forged],
+                ..Body::default()
+            },
+        })
+        .unwrap();
+        a.handle(Input::Message {
+            now: 0.01,
+            bytes: &bytes,
+        });
+        // Past the decision point of epoch 0, where the agent claims epoch 1.
+        for r in 1..20 {
+            a.handle(Input::Tick {
+                now: 0.05 * f64::from(r),
+            });
+        }
+        while a.poll_output().is_some() {}
+        let mine = a.next_team().unwrap_or(a.team.id);
+        assert_eq!(a.claims.get(1, 2), Some(mine));
+        assert!(matches!(
+            a.store.get(&Key::Claim { epoch: 1, agent: 2 }),
+            Some(Item::Claim { team, .. }) if *team == mine
+        ));
+    }
+
+    #[test]
+    fn senders_not_heard_within_the_timeout_are_forgotten() {
+        let mut a = agent();
+        for s in 0..200 {
+            a.handle(Input::Message {
+                now: 0.01,
+                bytes: &hello(1000 + s, TeamId(7)),
+            });
+        }
+        assert_eq!(a.heard.len(), 200);
+        a.handle(Input::Tick { now: 2.0 });
+        while a.poll_output().is_some() {}
+        assert!(a.heard.is_empty(), "{} senders kept", a.heard.len());
+    }
+
+    #[test]
+    fn a_summary_with_more_faces_than_receivers_accept_is_not_sent() {
+        let mut a = agent();
+        a.handle(Input::Message {
+            now: 0.01,
+            bytes: &hello(9, TeamId(7)),
+        });
+        a.own_summary = Some(TeamSummary {
+            team: a.team.id,
+            epoch: 0,
+            members: a.team.members.clone(),
+            size: 3,
+            centroid: [0.0; 3],
+            reference: WireReference::Fixed([0.0; 3]),
+            rows: vec![[1.0, 0.0, 0.0, 0.0, 1.0]; wire::limits::FACES + 1],
+        });
+        while a.poll_output().is_some() {}
+        a.handle(Input::Tick { now: 0.05 });
+        let out = sent(&mut a);
+        assert!(!out.is_empty());
+        for bytes in out {
+            if let Err(e) = wire::decode(&bytes, 0) {
+                panic!("a receiver drops the agent's message: {e}");
+            }
+        }
     }
 }

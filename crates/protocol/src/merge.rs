@@ -107,7 +107,7 @@ pub fn best_candidate<'s>(
         {
             continue;
         }
-        let n_kl = own.size + s.size as usize;
+        let n_kl = own.size.saturating_add(s.size as usize);
         if n_kl > conditions.max_team_size {
             continue;
         }
