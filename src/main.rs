@@ -49,6 +49,8 @@ enum Command {
         #[arg(long)]
         seed: Option<u64>,
     },
+    /// One live fault for the radio emulator of a running swarm (partition, heal, loss, crash, restart).
+    Fault(cmd::fault::FaultArgs),
     /// Medians of the hot paths in microseconds, measured in-process.
     Bench {
         /// Print one JSON object instead of a table.
@@ -63,6 +65,7 @@ fn main() -> ExitCode {
         Command::Region { input } => cmd::region::run(&input),
         Command::Formation { input } => cmd::formation::run(&input),
         Command::Bench { json } => cmd::bench::run(json),
+        Command::Fault(args) => cmd::fault::run(&args),
         Command::Run {
             scenario,
             report,

@@ -81,7 +81,11 @@ fn examples_give_regions_with_the_expected_avoidance_actions() {
         if name == "region-dense.json" {
             // The dense scene is the one that needs the relaxations of 4-2-3.
             assert!(steps > 0, "{name}: no relaxation");
-            assert_eq!(v["relaxation"]["alpha_d"].as_f64(), Some(1.0), "alpha_d is relaxed first");
+            assert_eq!(
+                v["relaxation"]["alpha_d"].as_f64(),
+                Some(1.0),
+                "alpha_d is relaxed first"
+            );
             assert!(v["relaxation"]["alpha_c"].as_f64().unwrap() < 1.0);
         } else {
             assert_eq!(steps, 0, "{name}: relaxed");

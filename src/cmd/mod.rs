@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_formation;
+pub mod fault;
 pub mod formation;
 pub mod region;
 pub mod run;

@@ -29,4 +29,4 @@ pub use error::{ScenarioError, SimError};
 pub use metrics::{MetricsReport, RunMetrics, Summary};
 pub use protocol::Method;
 pub use scenario::{Scenario, Variant};
-pub use simulation::{LoggedEvent, RunResult, run_scenario, run_variants};
+pub use simulation::{LoggedEvent, RunResult, agent_config, run_scenario, run_variants};

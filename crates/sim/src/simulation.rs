@@ -783,7 +783,10 @@ impl<'a> Simulation<'a> {
     }
 }
 
-fn agent_config(
+/// The configuration of agent `id` in `variant` of `scenario`: the one place that turns
+/// a scenario into an [`AgentConfig`], shared by the embedded simulation and the agent
+/// peer, so that both run the same agent.
+pub fn agent_config(
     scenario: &Scenario,
     variant: Variant,
     id: AgentId,

@@ -1,0 +1,96 @@
+//! `net-emulator`: the radio model of a scenario as a Zenoh peer that relays every agent's
+//! `radio/<id>/out` to the `radio/<id>/in` of the drones it reaches (see the library).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Parser;
+use net_emulator_peer::{Relay, RelayConfig};
+use transport::SessionOverrides;
+
+#[derive(Parser)]
+#[command(
+    name = "net-emulator",
+    version,
+    about = "The radio emulator of a scenario as a Zenoh peer"
+)]
+struct Cli {
+    /// The scenario; its `[radio]` and `[[faults]]` tables are the radio model.
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Variant of the scenario's sweep (checked; the radio is the same for all).
+    #[arg(long, default_value_t = 0)]
+    variant: usize,
+    /// Seed of the radio's random choices instead of the scenario's.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Zenoh configuration (configs/zenoh/*.json5).
+    #[arg(long)]
+    zenoh_config: PathBuf,
+    /// Endpoints to listen on instead of the configuration's.
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Endpoints to connect to instead of the configuration's (e.g. the simulator's).
+    #[arg(long)]
+    connect: Vec<String>,
+    /// Swarm id of the keys instead of the scenario's.
+    #[arg(long)]
+    swarm_id: Option<u32>,
+}
+
+#[tokio::main(flavor = "multi_thread")]
+async fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    let text = std::fs::read_to_string(&cli.scenario)
+        .with_context(|| format!("reading {}", cli.scenario.display()))?;
+    let scenario = sim::Scenario::from_toml_str(&text)
+        .with_context(|| format!("scenario {}", cli.scenario.display()))?;
+    let variants = scenario.variants().len();
+    anyhow::ensure!(
+        cli.variant < variants,
+        "variant {} does not exist: the scenario has {variants}",
+        cli.variant
+    );
+    let relay = Relay::new(RelayConfig {
+        swarm_id: cli.swarm_id.unwrap_or(scenario.swarm_id),
+        radio: scenario.radio.clone(),
+        faults: scenario.faults.clone(),
+        seed: cli.seed.unwrap_or(scenario.seed),
+    })?;
+    let overrides = SessionOverrides {
+        listen: cli.listen.clone(),
+        connect: cli.connect.clone(),
+    };
+    let session = transport::session::open(&cli.zenoh_config, &overrides).await?;
+    let report = relay.run(&session, shutdown_signal()).await?;
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow::anyhow!("closing the zenoh session: {e}"))?;
+    let json = serde_json::to_string_pretty(&report)?;
+    eprintln!("{json}");
+    Ok(())
+}
+
+/// Resolves on Ctrl-C or SIGTERM.
+async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}

@@ -1,0 +1,488 @@
+//! The relay: the radio model between Zenoh keys (crate documentation).
+
+use std::collections::btree_map::Entry;
+use std::collections::{BTreeMap, BTreeSet};
+use std::future::Future;
+use std::time::{Duration, Instant};
+
+use geom::Vec3;
+use net_emulator::{Delivery, Fault, FaultEvent, NodeId, Radio, RadioConfig, RadioCounters};
+use protocol::wire::{self, WireError};
+use serde::Serialize;
+use thiserror::Error;
+use tracing::{debug, info, warn};
+use transport::keys::Keys;
+use transport::messages::{self, Clock, FaultCommand, Pose};
+use zenoh::Session;
+use zenoh::pubsub::Publisher;
+
+/// What the relay is built from: the scenario's `[radio]`, `[[faults]]`, swarm id and seed.
+#[derive(Debug, Clone)]
+pub struct RelayConfig {
+    pub swarm_id: u32,
+    pub radio: RadioConfig,
+    pub faults: Vec<FaultEvent>,
+    pub seed: u64,
+}
+
+/// What the relay itself dropped or did, beside the radio's own counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct RelayCounters {
+    /// Samples received on `radio/*/out`.
+    pub received: u64,
+    /// Broadcasts handed to the radio model.
+    pub relayed: u64,
+    /// Deliveries published on `radio/<to>/in`.
+    pub published: u64,
+    /// Deliveries whose publication failed.
+    pub publish_failed: u64,
+    /// `radio/*/out` payloads larger than the protocol's limit.
+    pub oversized: u64,
+    /// `radio/*/out` payloads that are no envelope of this swarm.
+    pub malformed: u64,
+    /// Envelopes whose sender is not the agent of the key they came on.
+    pub wrong_sender: u64,
+    /// Samples on a key without an agent id.
+    pub bad_key: u64,
+    /// Undecodable or non-finite poses.
+    pub bad_pose: u64,
+    /// Undecodable or invalid clock samples.
+    pub bad_clock: u64,
+    /// Rejected fault commands.
+    pub bad_fault: u64,
+    /// Fault commands applied.
+    pub faults_applied: u64,
+}
+
+/// The answer of `emulator/counters`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CountersReport {
+    /// The relay's time (s, on the simulator's clock) when the report was made.
+    pub time: f64,
+    /// Every fate of every frame the radio model saw.
+    pub radio: RadioCounters,
+    pub relay: RelayCounters,
+    /// Copies scheduled and not yet delivered or dropped.
+    pub in_flight: usize,
+}
+
+#[derive(Debug, Error)]
+pub enum RelayError {
+    #[error("radio: {0}")]
+    Radio(#[from] net_emulator::RadioError),
+    #[error("declaring {key}: {reason}")]
+    Declare { key: String, reason: String },
+}
+
+/// Why a live fault was refused.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum FaultRejected {
+    #[error("undecodable fault command: {0}")]
+    Undecodable(String),
+    #[error("loss probability {0} is not in [0, 1]")]
+    Probability(f64),
+    #[error("agent {0} is listed more than once in the partition")]
+    ListedTwice(u32),
+}
+
+/// The radio fault of a live command, checked as the scenario's timeline is.
+pub fn fault_of(command: &FaultCommand) -> Result<Fault, FaultRejected> {
+    Ok(match command {
+        FaultCommand::Partition { groups } => {
+            let mut seen = BTreeSet::new();
+            for &node in groups.iter().flatten() {
+                if !seen.insert(node) {
+                    return Err(FaultRejected::ListedTwice(node));
+                }
+            }
+            Fault::Partition {
+                groups: groups.clone(),
+            }
+        }
+        FaultCommand::Heal => Fault::Heal,
+        FaultCommand::Loss { p } => {
+            if !(0.0..=1.0).contains(p) {
+                return Err(FaultRejected::Probability(*p));
+            }
+            Fault::Loss { p: *p }
+        }
+        FaultCommand::Crash { agent } => Fault::Crash { node: *agent },
+        FaultCommand::Restart { agent } => Fault::Restart { node: *agent },
+    })
+}
+
+/// The relay's time base (crate documentation, "Time").
+#[derive(Debug, Clone, Copy)]
+struct TimeBase {
+    start: Instant,
+    /// The last clock sample: its time, its wall time of arrival, its scale.
+    anchor: Option<(f64, Instant, f64)>,
+    /// The latest time handed out.
+    last: f64,
+}
+
+impl TimeBase {
+    fn new(start: Instant) -> Self {
+        Self {
+            start,
+            anchor: None,
+            last: 0.0,
+        }
+    }
+
+    fn anchor(&self) -> (f64, Instant, f64) {
+        self.anchor.unwrap_or((0.0, self.start, 1.0))
+    }
+
+    /// The time at wall time `at`, never before the latest one handed out.
+    fn now(&mut self, at: Instant) -> f64 {
+        let (t0, w0, scale) = self.anchor();
+        let t = t0 + at.saturating_duration_since(w0).as_secs_f64() * scale;
+        if t > self.last {
+            self.last = t;
+        }
+        self.last
+    }
+
+    /// The wall time at which the time reaches `t` (now if it has).
+    fn wall_at(&self, t: f64) -> Instant {
+        let (t0, w0, scale) = self.anchor();
+        let ahead = ((t - t0) / scale).clamp(0.0, 3600.0);
+        w0 + Duration::from_secs_f64(ahead)
+    }
+}
+
+/// The radio model with the world it needs: true positions and the time base. Sans-IO:
+/// [`Relay::run`] does the Zenoh side.
+#[derive(Debug)]
+pub struct Relay {
+    keys: Keys,
+    swarm_id: u32,
+    radio: Radio,
+    time: TimeBase,
+    positions: BTreeMap<NodeId, Vec3>,
+    counters: RelayCounters,
+    /// Scratch: the positions of the current broadcast.
+    scratch: Vec<(NodeId, Vec3)>,
+}
+
+impl Relay {
+    pub fn new(config: RelayConfig) -> Result<Self, RelayError> {
+        let radio = Radio::new(config.radio, config.faults, config.seed)?;
+        Ok(Self {
+            keys: Keys::new(config.swarm_id),
+            swarm_id: config.swarm_id,
+            radio,
+            time: TimeBase::new(Instant::now()),
+            positions: BTreeMap::new(),
+            counters: RelayCounters::default(),
+            scratch: Vec::new(),
+        })
+    }
+
+    pub fn keys(&self) -> &Keys {
+        &self.keys
+    }
+
+    /// The relay's time at wall time `at`.
+    pub fn now(&mut self, at: Instant) -> f64 {
+        self.time.now(at)
+    }
+
+    /// A sample on `world/clock` received at wall time `at`.
+    pub fn on_clock(&mut self, bytes: &[u8], at: Instant) {
+        match messages::decode::<Clock>(bytes).and_then(|c| c.check().map(|()| c)) {
+            Ok(clock) => {
+                if self.time.anchor.is_none() {
+                    info!(time = clock.time, scale = clock.scale, "first clock sample");
+                }
+                // Keep the time handed out so far, then follow the new anchor.
+                self.time.now(at);
+                self.time.anchor = Some((clock.time, at, clock.scale));
+            }
+            Err(e) => {
+                self.counters.bad_clock += 1;
+                debug!(error = %e, "clock sample dropped");
+            }
+        }
+    }
+
+    /// A sample on `world/pose/<agent>`.
+    pub fn on_pose(&mut self, key: &str, bytes: &[u8]) {
+        let Some(agent) = self.keys.agent_of(key) else {
+            self.counters.bad_key += 1;
+            return;
+        };
+        match messages::decode::<Pose>(bytes).and_then(|p| p.check().map(|()| p)) {
+            Ok(pose) => {
+                self.positions.insert(agent, pose.position);
+            }
+            Err(e) => {
+                self.counters.bad_pose += 1;
+                debug!(agent, error = %e, "pose dropped");
+            }
+        }
+    }
+
+    /// A sample on `radio/<agent>/out` at time `now`: checked (crate documentation) and
+    /// broadcast from the sender's true position.
+    pub fn on_radio_out(&mut self, now: f64, key: &str, bytes: &[u8]) {
+        self.counters.received += 1;
+        let Some(agent) = self.keys.agent_of(key) else {
+            self.counters.bad_key += 1;
+            return;
+        };
+        if bytes.len() > wire::MAX_MESSAGE_BYTES {
+            self.counters.oversized += 1;
+            debug!(agent, len = bytes.len(), "oversized radio payload dropped");
+            return;
+        }
+        match wire::decode(bytes, self.swarm_id) {
+            Ok(env) if env.sender == agent => {}
+            Ok(env) => {
+                self.counters.wrong_sender += 1;
+                debug!(
+                    agent,
+                    sender = env.sender,
+                    "radio payload with a foreign sender dropped"
+                );
+                return;
+            }
+            Err(WireError::Oversized { .. }) => {
+                self.counters.oversized += 1;
+                return;
+            }
+            Err(e) => {
+                self.counters.malformed += 1;
+                debug!(agent, error = %e, "malformed radio payload dropped");
+                return;
+            }
+        }
+        self.scratch.clear();
+        self.scratch
+            .extend(self.positions.iter().map(|(&id, &p)| (id, p)));
+        self.radio.broadcast(now, agent, bytes, &self.scratch);
+        self.counters.relayed += 1;
+    }
+
+    /// A live fault (payload of `emulator/fault`), applied at `now`.
+    pub fn on_fault(&mut self, now: f64, bytes: &[u8]) -> Result<Fault, FaultRejected> {
+        let result = messages::decode::<FaultCommand>(bytes)
+            .map_err(|e| FaultRejected::Undecodable(e.to_string()))
+            .and_then(|c| fault_of(&c));
+        match &result {
+            Ok(fault) => {
+                // Bring the radio to `now` first, so the fault applies from now on.
+                self.radio.advance_faults(now);
+                self.radio.apply_fault(fault);
+                self.counters.faults_applied += 1;
+                info!(t = now, ?fault, "live fault applied");
+            }
+            Err(e) => {
+                self.counters.bad_fault += 1;
+                warn!(error = %e, "live fault rejected");
+            }
+        }
+        result
+    }
+
+    /// The next delivery due at or before `now`.
+    pub fn poll_delivery(&mut self, now: f64) -> Option<Delivery> {
+        self.radio.poll_delivery(now)
+    }
+
+    /// When the next delivery (or timeline fault) is due, in wall time.
+    pub fn next_wake(&self) -> Option<Instant> {
+        let next = match (
+            self.radio.next_delivery_time(),
+            self.radio.next_fault_time(),
+        ) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
+        next.map(|t| self.time.wall_at(t))
+    }
+
+    pub fn counters(&self) -> RelayCounters {
+        self.counters
+    }
+
+    pub fn report(&self) -> CountersReport {
+        CountersReport {
+            time: self.time.last,
+            radio: self.radio.counters().clone(),
+            relay: self.counters,
+            in_flight: self.radio.in_flight(),
+        }
+    }
+
+    /// Runs the relay on `session` until `shutdown` resolves; returns the final counters.
+    pub async fn run(
+        mut self,
+        session: &Session,
+        shutdown: impl Future<Output = ()>,
+    ) -> Result<CountersReport, RelayError> {
+        let keys = self.keys.clone();
+        let declare_err = |key: &str| {
+            let key = key.to_string();
+            move |e: zenoh::Error| RelayError::Declare {
+                key,
+                reason: e.to_string(),
+            }
+        };
+        let out_sub = session
+            .declare_subscriber(keys.radio_out_all())
+            .await
+            .map_err(declare_err(&keys.radio_out_all()))?;
+        let pose_sub = session
+            .declare_subscriber(keys.pose_all())
+            .await
+            .map_err(declare_err(&keys.pose_all()))?;
+        let clock_sub = session
+            .declare_subscriber(keys.clock())
+            .await
+            .map_err(declare_err(&keys.clock()))?;
+        let fault_q = session
+            .declare_queryable(keys.emulator_fault())
+            .await
+            .map_err(declare_err(&keys.emulator_fault()))?;
+        let counters_q = session
+            .declare_queryable(keys.emulator_counters())
+            .await
+            .map_err(declare_err(&keys.emulator_counters()))?;
+        info!(prefix = keys.prefix(), "emulator relay running");
+
+        let mut publishers: BTreeMap<NodeId, Publisher<'static>> = BTreeMap::new();
+        tokio::pin!(shutdown);
+        loop {
+            let wake = self.next_wake();
+            let timer = async move {
+                match wake {
+                    Some(at) => tokio::time::sleep_until(at.into()).await,
+                    None => std::future::pending().await,
+                }
+            };
+            tokio::select! {
+                () = &mut shutdown => break,
+                Ok(sample) = clock_sub.recv_async() => {
+                    self.on_clock(&sample.payload().to_bytes(), Instant::now());
+                }
+                Ok(sample) = pose_sub.recv_async() => {
+                    self.on_pose(sample.key_expr().as_str(), &sample.payload().to_bytes());
+                }
+                Ok(sample) = out_sub.recv_async() => {
+                    let now = self.now(Instant::now());
+                    let payload = sample.payload();
+                    if payload.len() > wire::MAX_MESSAGE_BYTES {
+                        // Counted without copying the payload.
+                        self.counters.received += 1;
+                        self.counters.oversized += 1;
+                    } else {
+                        self.on_radio_out(now, sample.key_expr().as_str(), &payload.to_bytes());
+                    }
+                }
+                Ok(query) = fault_q.recv_async() => {
+                    let now = self.now(Instant::now());
+                    let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+                    let sent = match self.on_fault(now, &bytes) {
+                        Ok(fault) => query.reply(query.key_expr().clone(), format!("ok: {fault:?} at t = {now:.3} s")).await,
+                        Err(e) => query.reply_err(format!("{e}")).await,
+                    };
+                    if let Err(e) = sent {
+                        warn!(error = %e, "replying to a fault command");
+                    }
+                }
+                Ok(query) = counters_q.recv_async() => {
+                    self.now(Instant::now());
+                    let json = serde_json::to_string(&self.report()).unwrap_or_default();
+                    if let Err(e) = query.reply(query.key_expr().clone(), json).await {
+                        warn!(error = %e, "replying to a counters query");
+                    }
+                }
+                () = timer => {}
+                else => break,
+            }
+            let now = self.now(Instant::now());
+            while let Some(delivery) = self.poll_delivery(now) {
+                self.publish(session, &mut publishers, delivery).await;
+            }
+        }
+        info!("emulator relay stopping");
+        Ok(self.report())
+    }
+
+    async fn publish(
+        &mut self,
+        session: &Session,
+        publishers: &mut BTreeMap<NodeId, Publisher<'static>>,
+        delivery: Delivery,
+    ) {
+        let publisher = match publishers.entry(delivery.to) {
+            Entry::Occupied(e) => e.into_mut(),
+            Entry::Vacant(v) => {
+                match session
+                    .declare_publisher(self.keys.radio_in(delivery.to))
+                    .await
+                {
+                    Ok(p) => v.insert(p),
+                    Err(e) => {
+                        self.counters.publish_failed += 1;
+                        warn!(to = delivery.to, error = %e, "declaring a radio publisher");
+                        return;
+                    }
+                }
+            }
+        };
+        match publisher.put(delivery.bytes.to_vec()).await {
+            Ok(()) => self.counters.published += 1,
+            Err(e) => {
+                self.counters.publish_failed += 1;
+                warn!(to = delivery.to, error = %e, "publishing a delivery");
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn live_faults_are_checked_like_the_timeline() {
+        assert!(matches!(
+            fault_of(&FaultCommand::Loss { p: 1.5 }),
+            Err(FaultRejected::Probability(_))
+        ));
+        assert!(matches!(
+            fault_of(&FaultCommand::Loss { p: f64::NAN }),
+            Err(FaultRejected::Probability(_))
+        ));
+        assert!(matches!(
+            fault_of(&FaultCommand::Partition {
+                groups: vec![vec![0, 1], vec![1, 2]]
+            }),
+            Err(FaultRejected::ListedTwice(1))
+        ));
+        assert_eq!(
+            fault_of(&FaultCommand::Crash { agent: 3 }),
+            Ok(Fault::Crash { node: 3 })
+        );
+    }
+
+    #[test]
+    fn the_time_base_follows_the_clock_and_never_goes_back() {
+        let start = Instant::now();
+        let mut tb = TimeBase::new(start);
+        let t1 = tb.now(start + Duration::from_millis(500));
+        assert!((t1 - 0.5).abs() < 1e-9);
+        // A clock behind holds the time; one ahead moves it forward at its scale.
+        tb.now(start + Duration::from_millis(600));
+        tb.anchor = Some((0.1, start + Duration::from_millis(600), 1.0));
+        assert!(tb.now(start + Duration::from_millis(700)) >= 0.6);
+        tb.anchor = Some((10.0, start + Duration::from_secs(1), 2.0));
+        let t = tb.now(start + Duration::from_millis(1500));
+        assert!((t - 11.0).abs() < 1e-9);
+        let wall = tb.wall_at(12.0);
+        assert_eq!(wall, start + Duration::from_secs(2));
+    }
+}

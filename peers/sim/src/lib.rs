@@ -1,0 +1,444 @@
+//! The simulated world as a Zenoh peer: the same scenario, world, motion model and
+//! collision tests as the embedded simulation (`sim`), run in (scaled) real time with the
+//! drones flown by the setpoints their agents publish.
+//!
+//! Every motion step `dt` (the scenario's `simulation.motion_step`) of simulated time,
+//! `dt / time_scale` of wall time:
+//!
+//! 1. each drone's command is its latest setpoint (`cmd/<id>/setpoint`) if one arrived
+//!    within [`SETPOINT_HOLD`] of simulated time, else zero: it brakes to a hover under
+//!    its acceleration limit;
+//! 2. the motion model ([`sim::motion::PointMass`]) integrates every drone over `dt`;
+//! 3. collisions are counted as the embedded simulation counts them (entries into
+//!    collision, per pair, with the exact cylinders);
+//! 4. it publishes `world/clock` and `world/pose/<id>` of every drone every step, and
+//!    `world/sensed/<id>` (the obstacles within `r_B`, `sim::world::World::sense`) at the
+//!    planner rate; samples of every drone are kept at the trace rate.
+//!
+//! The step counter drives time, not the wall clock: a late step is caught up (several
+//! steps in a row), so simulated time stays `k dt` and the motion is the same however the
+//! host is loaded; only the arrival of setpoints depends on it. Malformed setpoints (and
+//! setpoints for unknown drones) are counted and dropped.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::future::Future;
+use std::time::Duration;
+
+use geom::{MinNormWorkspace, Vec3};
+use protocol::AgentId;
+use serde::Serialize;
+use sim::Scenario;
+use sim::collision::{CollisionWorkspace, robots_collide};
+use sim::metrics::Collisions;
+use sim::motion::{DroneModel, PointMass};
+use sim::world::World;
+use thiserror::Error;
+use tracing::{debug, info, warn};
+use transport::keys::Keys;
+use transport::messages::{self, Clock, Pose, Sensed, Setpoint};
+use zenoh::Session;
+use zenoh::pubsub::Publisher;
+
+/// A setpoint older than this (simulated seconds) no longer drives its drone.
+pub const SETPOINT_HOLD: f64 = 0.5;
+
+/// How the world runs.
+#[derive(Debug, Clone)]
+pub struct WorldConfig {
+    pub variant: usize,
+    pub seed: u64,
+    /// Simulated seconds per wall second (1: real time).
+    pub time_scale: f64,
+    /// Simulated time to run (s); the scenario's duration by default.
+    pub duration: Option<f64>,
+    /// Swarm id of the keys instead of the scenario's.
+    pub swarm_id: Option<u32>,
+}
+
+#[derive(Debug, Error)]
+pub enum WorldError {
+    #[error("scenario: {0}")]
+    Scenario(#[from] sim::ScenarioError),
+    #[error("world: {0}")]
+    World(#[from] sim::SimError),
+    #[error("variant {variant} does not exist (the scenario has {count})")]
+    NoSuchVariant { variant: usize, count: usize },
+    #[error("time scale {0} must be finite and positive")]
+    TimeScale(f64),
+    #[error("duration {0} must be finite and not negative")]
+    Duration(f64),
+    #[error("declaring {key}: {reason}")]
+    Declare { key: String, reason: String },
+}
+
+/// One drone at one sample time.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Sample {
+    pub time: f64,
+    pub agent: AgentId,
+    pub position: [f64; 3],
+    pub velocity: [f64; 3],
+    /// Whether a recent setpoint drove it during the step before.
+    pub commanded: bool,
+}
+
+/// What a run recorded (the `--record` file).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Record {
+    pub scenario: String,
+    pub variant: usize,
+    pub label: String,
+    pub seed: u64,
+    pub swarm_id: u32,
+    pub motion_step: f64,
+    pub time_scale: f64,
+    /// Simulated time reached (s).
+    pub end_time: f64,
+    pub collisions: Collisions,
+    pub setpoints: u64,
+    pub malformed_setpoints: u64,
+    pub samples: Vec<Sample>,
+}
+
+struct Drone {
+    id: AgentId,
+    body: PointMass,
+    /// The latest setpoint and the simulated time it arrived.
+    setpoint: Option<(Vec3, f64)>,
+    commanded: bool,
+}
+
+/// The world of one variant of a scenario, stepped by [`WorldPeer::run`].
+pub struct WorldPeer {
+    scenario: Scenario,
+    config: WorldConfig,
+    keys: Keys,
+    swarm_id: u32,
+    world: World,
+    drones: Vec<Drone>,
+    index_of: BTreeMap<AgentId, usize>,
+    dt: f64,
+    steps: u64,
+    planner_every: u64,
+    trace_every: u64,
+    min_norm: MinNormWorkspace<3>,
+    collision_ws: CollisionWorkspace,
+    pairs_in_collision: BTreeSet<(usize, usize)>,
+    obstacle_in_collision: BTreeSet<(usize, usize)>,
+    collisions: Collisions,
+    setpoints: u64,
+    malformed: u64,
+    samples: Vec<Sample>,
+    /// Steps done so far: the time is `step * dt`.
+    step: u64,
+}
+
+fn steps_per_period(rate: f64, dt: f64) -> u64 {
+    ((1.0 / (rate * dt)).round() as u64).max(1)
+}
+
+impl WorldPeer {
+    /// The world of `config.variant` of `scenario`: the drones at their start positions
+    /// plus the variant's offset, the obstacles with their motion.
+    pub fn new(scenario: Scenario, config: WorldConfig) -> Result<Self, WorldError> {
+        scenario.validate()?;
+        if !(config.time_scale.is_finite() && config.time_scale > 0.0) {
+            return Err(WorldError::TimeScale(config.time_scale));
+        }
+        let variants = scenario.variants();
+        let variant = *variants
+            .get(config.variant)
+            .ok_or(WorldError::NoSuchVariant {
+                variant: config.variant,
+                count: variants.len(),
+            })?;
+        let duration = config.duration.unwrap_or(scenario.duration);
+        if !(duration.is_finite() && duration >= 0.0) {
+            return Err(WorldError::Duration(duration));
+        }
+        let world = World::from_specs(&scenario.obstacles)?;
+        let robot = scenario.robot;
+        let mut agents: Vec<_> = scenario.agents.iter().collect();
+        agents.sort_by_key(|a| a.id);
+        let drones: Vec<Drone> = agents
+            .iter()
+            .map(|a| Drone {
+                id: a.id,
+                body: PointMass::new(
+                    a.position + variant.start_offset,
+                    robot.max_speed,
+                    robot.max_acceleration,
+                ),
+                setpoint: None,
+                commanded: false,
+            })
+            .collect();
+        let index_of = drones.iter().enumerate().map(|(i, d)| (d.id, i)).collect();
+        let dt = scenario.simulation.motion_step;
+        let swarm_id = config.swarm_id.unwrap_or(scenario.swarm_id);
+        Ok(Self {
+            keys: Keys::new(swarm_id),
+            swarm_id,
+            world,
+            drones,
+            index_of,
+            dt,
+            steps: (duration / dt).round() as u64,
+            planner_every: steps_per_period(scenario.planner.rate, dt),
+            trace_every: steps_per_period(scenario.simulation.trace_rate, dt),
+            min_norm: MinNormWorkspace::default(),
+            collision_ws: CollisionWorkspace::default(),
+            pairs_in_collision: BTreeSet::new(),
+            obstacle_in_collision: BTreeSet::new(),
+            collisions: Collisions::default(),
+            setpoints: 0,
+            malformed: 0,
+            samples: Vec::new(),
+            step: 0,
+            scenario,
+            config,
+        })
+    }
+
+    pub fn keys(&self) -> &Keys {
+        &self.keys
+    }
+
+    /// The simulated time now.
+    pub fn time(&self) -> f64 {
+        self.step as f64 * self.dt
+    }
+
+    /// A sample on `cmd/<agent>/setpoint`, received now.
+    pub fn on_setpoint(&mut self, key: &str, bytes: &[u8]) {
+        let now = self.time();
+        let index = self.keys.agent_of(key).and_then(|a| self.index_of.get(&a));
+        let decoded = messages::decode::<Setpoint>(bytes).and_then(|s| s.check().map(|()| s));
+        match (index, decoded) {
+            (Some(&i), Ok(setpoint)) => {
+                self.setpoints += 1;
+                self.drones[i].setpoint = Some((setpoint.velocity, now));
+            }
+            (index, decoded) => {
+                self.malformed += 1;
+                debug!(key, known = index.is_some(), error = ?decoded.err(), "setpoint dropped");
+            }
+        }
+    }
+
+    /// One motion step (module doc, 1-3); records a sample at the trace rate.
+    pub fn step(&mut self) {
+        let t = self.time();
+        for d in &mut self.drones {
+            let command = match d.setpoint {
+                Some((v, at)) if t - at <= SETPOINT_HOLD => Some(v),
+                _ => None,
+            };
+            d.commanded = command.is_some();
+            d.body.step(&command.unwrap_or_else(Vec3::zeros), self.dt);
+        }
+        self.step += 1;
+        self.measure();
+        if self.step.is_multiple_of(self.trace_every) {
+            self.sample();
+        }
+    }
+
+    fn sample(&mut self) {
+        let t = self.time();
+        for d in &self.drones {
+            let s = d.body.state();
+            self.samples.push(Sample {
+                time: t,
+                agent: d.id,
+                position: s.position.into(),
+                velocity: s.velocity.into(),
+                commanded: d.commanded,
+            });
+        }
+    }
+
+    /// Entries into collision, as `sim` counts them.
+    fn measure(&mut self) {
+        let t = self.time();
+        let shape = self.scenario.robot.shape();
+        let positions: Vec<Vec3> = self
+            .drones
+            .iter()
+            .map(|d| d.body.state().position)
+            .collect();
+        for i in 0..positions.len() {
+            for j in i + 1..positions.len() {
+                let now = robots_collide(&positions[i], &positions[j], shape);
+                if now && self.pairs_in_collision.insert((i, j)) {
+                    self.collisions.robot_robot += 1;
+                    warn!(
+                        t,
+                        a = self.drones[i].id,
+                        b = self.drones[j].id,
+                        "robots collide"
+                    );
+                } else if !now {
+                    self.pairs_in_collision.remove(&(i, j));
+                }
+            }
+            for (k, o) in self.world.obstacles.iter().enumerate() {
+                let now = self.collision_ws.robot_hits_obstacle(
+                    &positions[i],
+                    shape,
+                    o.shape.vertices(),
+                    &o.offset_at(t),
+                );
+                if now && self.obstacle_in_collision.insert((i, k)) {
+                    self.collisions.robot_obstacle += 1;
+                    warn!(
+                        t,
+                        agent = self.drones[i].id,
+                        obstacle = o.id,
+                        "robot hits obstacle"
+                    );
+                } else if !now {
+                    self.obstacle_in_collision.remove(&(i, k));
+                }
+            }
+        }
+    }
+
+    /// Whether the run has reached its duration.
+    pub fn done(&self) -> bool {
+        self.step >= self.steps
+    }
+
+    /// The record so far.
+    pub fn record(&self) -> Record {
+        let label = self
+            .scenario
+            .variants()
+            .get(self.config.variant)
+            .map(|v| v.label())
+            .unwrap_or_default();
+        Record {
+            scenario: self.scenario.name.clone(),
+            variant: self.config.variant,
+            label,
+            seed: self.config.seed,
+            swarm_id: self.swarm_id,
+            motion_step: self.dt,
+            time_scale: self.config.time_scale,
+            end_time: self.time(),
+            collisions: self.collisions,
+            setpoints: self.setpoints,
+            malformed_setpoints: self.malformed,
+            samples: self.samples.clone(),
+        }
+    }
+
+    /// Runs the world on `session` until its duration or until `shutdown` resolves.
+    pub async fn run(
+        mut self,
+        session: &Session,
+        shutdown: impl Future<Output = ()>,
+    ) -> Result<Record, WorldError> {
+        let declare_err = |key: String| {
+            move |e: zenoh::Error| WorldError::Declare {
+                key,
+                reason: e.to_string(),
+            }
+        };
+        let keys = self.keys.clone();
+        let setpoints = session
+            .declare_subscriber(keys.setpoint_all())
+            .await
+            .map_err(declare_err(keys.setpoint_all()))?;
+        let clock = session
+            .declare_publisher(keys.clock())
+            .await
+            .map_err(declare_err(keys.clock()))?;
+        let mut poses = Vec::with_capacity(self.drones.len());
+        let mut sensed = Vec::with_capacity(self.drones.len());
+        for d in &self.drones {
+            poses.push(
+                session
+                    .declare_publisher(keys.pose(d.id))
+                    .await
+                    .map_err(declare_err(keys.pose(d.id)))?,
+            );
+            sensed.push(
+                session
+                    .declare_publisher(keys.sensed(d.id))
+                    .await
+                    .map_err(declare_err(keys.sensed(d.id)))?,
+            );
+        }
+        info!(
+            scenario = %self.scenario.name,
+            variant = self.config.variant,
+            drones = self.drones.len(),
+            time_scale = self.config.time_scale,
+            "world running"
+        );
+        let period = Duration::from_secs_f64(self.dt / self.config.time_scale);
+        let mut ticks = tokio::time::interval(period);
+        ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+        self.sample();
+        tokio::pin!(shutdown);
+        loop {
+            tokio::select! {
+                () = &mut shutdown => {
+                    info!(t = self.time(), "world stopped");
+                    break;
+                }
+                Ok(sample) = setpoints.recv_async() => {
+                    self.on_setpoint(sample.key_expr().as_str(), &sample.payload().to_bytes());
+                }
+                _ = ticks.tick() => {
+                    self.publish(&clock, &poses, &sensed).await;
+                    if self.done() {
+                        info!(t = self.time(), "world reached its duration");
+                        break;
+                    }
+                    self.step();
+                }
+            }
+        }
+        Ok(self.record())
+    }
+
+    /// Publishes the clock and every pose now, and at the planner rate what every drone
+    /// senses.
+    async fn publish(
+        &mut self,
+        clock: &Publisher<'_>,
+        poses: &[Publisher<'_>],
+        sensed: &[Publisher<'_>],
+    ) {
+        let t = self.time();
+        let c = Clock {
+            time: t,
+            scale: self.config.time_scale,
+        };
+        if let Err(e) = clock.put(messages::encode(&c)).await {
+            warn!(error = %e, "publishing the clock");
+        }
+        let with_sensed = self.step.is_multiple_of(self.planner_every);
+        let r_b = self.scenario.method.r_b;
+        for (i, d) in self.drones.iter().enumerate() {
+            let s = d.body.state();
+            let pose = Pose {
+                time: t,
+                position: s.position,
+                velocity: s.velocity,
+            };
+            if let Err(e) = poses[i].put(messages::encode(&pose)).await {
+                warn!(agent = d.id, error = %e, "publishing a pose");
+            }
+            if with_sensed {
+                let obstacles = self.world.sense(t, &s.position, r_b, &mut self.min_norm);
+                let msg = Sensed { time: t, obstacles };
+                if let Err(e) = sensed[i].put(messages::encode(&msg)).await {
+                    warn!(agent = d.id, error = %e, "publishing sensed obstacles");
+                }
+            }
+        }
+    }
+}
