@@ -7,6 +7,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup-test-venv.sh
 export SWARM_ORACLE_PYTHON="${SWARM_ORACLE_PYTHON:-$PWD/.venv/bin/python}"
+# The multi-process tests start the peer binaries from target/release/.
+cargo build --release --workspace --bins
 log=$(mktemp)
 trap 'rm -f "$log"' EXIT
 status=0

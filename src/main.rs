@@ -48,6 +48,20 @@ enum Command {
         /// Seed instead of the scenario's.
         #[arg(long)]
         seed: Option<u64>,
+        /// Run every drone's agent, the world and the radio emulator as Zenoh peers in
+        /// separate processes on loopback, in real time (scaled by --time-scale).
+        #[arg(long)]
+        zenoh: bool,
+        /// With --zenoh: simulated seconds per wall second.
+        #[arg(long, default_value_t = 1.0, requires = "zenoh")]
+        time_scale: f64,
+        /// With --zenoh: the Zenoh configuration of every peer.
+        #[arg(
+            long,
+            default_value = "configs/zenoh/loopback.json5",
+            requires = "zenoh"
+        )]
+        zenoh_config: PathBuf,
     },
     /// One live fault for the radio emulator of a running swarm (partition, heal, loss, crash, restart).
     Fault(cmd::fault::FaultArgs),
@@ -71,6 +85,23 @@ fn main() -> ExitCode {
             report,
             only,
             seed,
+            zenoh: true,
+            time_scale,
+            zenoh_config,
+        } => cmd::zenoh_run::run(&cmd::zenoh_run::ZenohRunArgs {
+            scenario,
+            report,
+            only,
+            seed,
+            time_scale,
+            zenoh_config,
+        }),
+        Command::Run {
+            scenario,
+            report,
+            only,
+            seed,
+            ..
         } => cmd::run::run(&cmd::run::RunArgs {
             scenario,
             report,

@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::NodeId;
 
@@ -14,7 +14,7 @@ use crate::NodeId;
 ///
 /// `attempts + duplicated == delivered + lost_range + lost_random + lost_burst + lost_partition
 ///  + lost_crashed + dropped_queue + in_flight` (see [`Counters::is_balanced`]).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Counters {
     /// Broadcasts (per node: broadcasts by this node).
     pub sent: u64,

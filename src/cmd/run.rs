@@ -69,6 +69,20 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     std::fs::write(&metrics_path, serde_json::to_string_pretty(&report)?)
         .with_context(|| format!("cannot write {}", metrics_path.display()))?;
 
+    let mut table = table(&report, path)?;
+    write!(
+        table,
+        "{} runs of {} s simulated in {wall:.2} s wall; report in {}",
+        report.runs.len(),
+        scenario.duration,
+        dir.display()
+    )?;
+    super::print_stdout(&table)
+}
+
+/// The table of the runs and their summary, one line per run and per group, and how to
+/// rerun the runs that did not reach the goal.
+pub(super) fn table(report: &MetricsReport, path: &std::path::Path) -> anyhow::Result<String> {
     let mut table = String::new();
     writeln!(
         table,
@@ -102,14 +116,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             r.seed
         )?;
     }
-    write!(
-        table,
-        "{} runs of {} s simulated in {wall:.2} s wall; report in {}",
-        report.runs.len(),
-        scenario.duration,
-        dir.display()
-    )?;
-    super::print_stdout(&table)
+    Ok(table)
 }
 
 fn method_name(m: sim::Method) -> &'static str {

@@ -29,4 +29,7 @@ pub use error::{ScenarioError, SimError};
 pub use metrics::{MetricsReport, RunMetrics, Summary};
 pub use protocol::Method;
 pub use scenario::{Scenario, Variant};
-pub use simulation::{LoggedEvent, RunResult, agent_config, run_scenario, run_variants};
+pub use simulation::{
+    LoggedEvent, RunResult, TeamEvents, agent_config, centroid, deadlocked, run_scenario,
+    run_variants, team_at_goal,
+};

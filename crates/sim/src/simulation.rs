@@ -187,8 +187,7 @@ struct Simulation<'a> {
     time_split: f64,
     time_broken: f64,
     max_teams: usize,
-    splits: BTreeSet<(TeamId, [TeamId; 2])>,
-    merges: BTreeSet<([TeamId; 2], TeamId)>,
+    team_events: TeamEvents,
     time_to_goal: Option<f64>,
     centroid_history: Vec<(f64, Vec<Vec3>)>,
 }
@@ -291,8 +290,7 @@ impl<'a> Simulation<'a> {
             time_split: 0.0,
             time_broken: 0.0,
             max_teams: 0,
-            splits: BTreeSet::new(),
-            merges: BTreeSet::new(),
+            team_events: TeamEvents::default(),
             time_to_goal: None,
             centroid_history: Vec::new(),
         })
@@ -539,24 +537,8 @@ impl<'a> Simulation<'a> {
                     }));
                 }
                 Output::Event(event) => {
-                    match &event {
-                        Event::Split { from, into } if self.splits.insert((*from, *into)) => {
-                            debug!(agent = id, t = now, ?from, ?into, "split");
-                        }
-                        // Each side reports the merge with its own team first.
-                        Event::Merged { from, into }
-                            if self.merges.insert((
-                                {
-                                    let mut f = *from;
-                                    f.sort_unstable();
-                                    f
-                                },
-                                *into,
-                            )) =>
-                        {
-                            debug!(agent = id, t = now, ?from, ?into, "merged");
-                        }
-                        _ => {}
+                    if self.team_events.record(&event) {
+                        debug!(agent = id, t = now, ?event, "team event");
                     }
                     self.events.push(LoggedEvent {
                         time: now,
@@ -674,33 +656,22 @@ impl<'a> Simulation<'a> {
     }
 
     fn team_at_goal(&self, k: usize, t: f64, states: &[crate::motion::DroneState]) -> bool {
-        let goal = &self.scenario.goal;
         let r = self.references[k].position_at(t);
-        let members = &self.team_members[k];
-        let c = centroid(members.iter().map(|&i| states[i].position));
-        (c - r).norm() <= goal.centroid_tolerance
-            && members
-                .iter()
-                .all(|&i| (states[i].position - r).norm() <= goal.agent_tolerance)
+        team_at_goal(
+            &self.scenario.goal,
+            r,
+            self.team_members[k].iter().map(|&i| states[i].position),
+        )
     }
 
     fn deadlocked(&self, end: f64, states: &[crate::motion::DroneState]) -> bool {
-        let goal = &self.scenario.goal;
-        let from = end - goal.deadlock_window;
-        let window: Vec<&(f64, Vec<Vec3>)> = self
-            .centroid_history
-            .iter()
-            .filter(|(t, _)| *t >= from - 1e-9)
-            .collect();
-        let Some(first) = window.first() else {
-            return false;
-        };
-        (0..self.team_members.len()).any(|k| {
-            !self.team_at_goal(k, end, states)
-                && window
-                    .iter()
-                    .all(|(_, c)| (c[k] - first.1[k]).norm() < goal.deadlock_distance)
-        })
+        deadlocked(
+            &self.scenario.goal,
+            end,
+            &self.centroid_history,
+            self.team_members.len(),
+            |k| self.team_at_goal(k, end, states),
+        )
     }
 
     fn finish(mut self, end: f64) -> RunResult {
@@ -763,8 +734,8 @@ impl<'a> Simulation<'a> {
             time_split_s: self.time_split,
             max_teams: self.max_teams,
             time_broken_s: self.time_broken,
-            splits: self.splits.len() as u64,
-            merges: self.merges.len() as u64,
+            splits: self.team_events.splits(),
+            merges: self.team_events.merges(),
             deadlock,
             compute_us_per_agent_iteration: Percentiles::of(&compute),
             messages_per_agent_iteration: per_iteration(messages),
@@ -814,7 +785,80 @@ fn steps_per_period(rate: f64, dt: f64) -> u64 {
     ((1.0 / (rate * dt)).round() as u64).max(1)
 }
 
-fn centroid(points: impl Iterator<Item = Vec3>) -> Vec3 {
+/// Distinct splits and merges of a run from the events every agent reports: a split
+/// reported by several members counts once, and so does a merge, which each side reports
+/// with its own team first.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct TeamEvents {
+    splits: BTreeSet<(TeamId, [TeamId; 2])>,
+    merges: BTreeSet<([TeamId; 2], TeamId)>,
+}
+
+impl TeamEvents {
+    /// Records `event`; true if it is a split or merge not seen before.
+    pub fn record(&mut self, event: &Event) -> bool {
+        match event {
+            Event::Split { from, into } => self.splits.insert((*from, *into)),
+            Event::Merged { from, into } => {
+                let mut f = *from;
+                f.sort_unstable();
+                self.merges.insert((f, *into))
+            }
+            _ => false,
+        }
+    }
+
+    pub fn splits(&self) -> u64 {
+        self.splits.len() as u64
+    }
+
+    pub fn merges(&self) -> u64 {
+        self.merges.len() as u64
+    }
+}
+
+/// Whether a team whose members are at `positions` is at its reference position `r`
+/// (see [`crate::scenario::GoalCriteria`]): its centroid within `centroid_tolerance`,
+/// every member within `agent_tolerance`.
+pub fn team_at_goal(
+    goal: &crate::scenario::GoalCriteria,
+    r: Vec3,
+    positions: impl Iterator<Item = Vec3> + Clone,
+) -> bool {
+    let c = centroid(positions.clone());
+    (c - r).norm() <= goal.centroid_tolerance
+        && positions
+            .into_iter()
+            .all(|p| (p - r).norm() <= goal.agent_tolerance)
+}
+
+/// Deadlock at `end` (see [`crate::scenario::GoalCriteria`]): some of the `teams`
+/// initial teams is not at its goal (`at_goal(k)`) and its centroid moved less than
+/// `deadlock_distance` over the samples of `history` (time, centroid per team) within the
+/// last `deadlock_window`.
+pub fn deadlocked(
+    goal: &crate::scenario::GoalCriteria,
+    end: f64,
+    history: &[(f64, Vec<Vec3>)],
+    teams: usize,
+    at_goal: impl Fn(usize) -> bool,
+) -> bool {
+    let from = end - goal.deadlock_window;
+    let window: Vec<&(f64, Vec<Vec3>)> =
+        history.iter().filter(|(t, _)| *t >= from - 1e-9).collect();
+    let Some(first) = window.first() else {
+        return false;
+    };
+    (0..teams).any(|k| {
+        !at_goal(k)
+            && window
+                .iter()
+                .all(|(_, c)| (c[k] - first.1[k]).norm() < goal.deadlock_distance)
+    })
+}
+
+/// The mean of `points` (the origin without points).
+pub fn centroid(points: impl Iterator<Item = Vec3>) -> Vec3 {
     let (n, sum) = points.fold((0usize, Vec3::zeros()), |(n, s), p| (n + 1, s + p));
     if n == 0 { sum } else { sum / n as f64 }
 }

@@ -50,6 +50,11 @@ impl Keys {
         format!("{}/radio/{agent}/in", self.prefix)
     }
 
+    /// Every agent's `in`, for observers of the emulated radio.
+    pub fn radio_in_all(&self) -> String {
+        format!("{}/radio/*/in", self.prefix)
+    }
+
     pub fn pose(&self, agent: AgentId) -> String {
         format!("{}/world/pose/{agent}", self.prefix)
     }

@@ -45,6 +45,10 @@ struct Args {
     /// Where time comes from: the simulator's `world/clock`, or system time (hardware).
     #[arg(long, value_enum, default_value_t = ClockArg::World)]
     clock: ClockArg,
+    /// A restart: the agent has lost its memory and starts alone in its own team, as the
+    /// embedded simulation restarts a crashed agent; it rejoins by merging.
+    #[arg(long)]
+    rejoin: bool,
     /// Listen endpoint (repeatable), replacing the config's.
     #[arg(long)]
     listen: Vec<String>,
@@ -74,8 +78,11 @@ async fn main() -> Result<()> {
         .with_context(|| format!("reading {}", args.scenario.display()))?;
     let scenario = sim::Scenario::from_toml_str(&text)
         .with_context(|| format!("scenario {}", args.scenario.display()))?;
-    let setup = transport::agent_setup(&scenario, args.variant, args.id)
+    let mut setup = transport::agent_setup(&scenario, args.variant, args.id)
         .with_context(|| format!("agent {} of {}", args.id, args.scenario.display()))?;
+    if args.rejoin {
+        setup.config.initial_team = vec![args.id];
+    }
     let radio = if args.direct {
         RadioMode::Direct
     } else {

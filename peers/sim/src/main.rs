@@ -46,6 +46,17 @@ struct Cli {
     /// Swarm id of the keys instead of the scenario's.
     #[arg(long)]
     swarm_id: Option<u32>,
+    /// Holds the clock at 0 until this many agents hold their liveliness token
+    /// `alive/<id>`, so that a swarm started as separate processes starts together.
+    #[arg(long)]
+    wait_agents: Option<usize>,
+    /// Wall seconds to wait for them (`--wait-agents`) before giving up.
+    #[arg(long, default_value_t = 60.0)]
+    wait_timeout: f64,
+    /// Wall seconds to let the mesh settle once every agent is alive (gossip connects the
+    /// agents to each other after they reach the world), before the clock starts.
+    #[arg(long, default_value_t = 1.0)]
+    settle: f64,
 }
 
 #[tokio::main(flavor = "multi_thread")]
@@ -71,7 +82,24 @@ async fn main() -> anyhow::Result<()> {
         connect: cli.connect.clone(),
     };
     let session = transport::session::open(&cli.zenoh_config, &overrides).await?;
-    let record = world.run(&session, shutdown_signal()).await?;
+    let shutdown = shutdown_signal();
+    tokio::pin!(shutdown);
+    if let Some(n) = cli.wait_agents {
+        let alive_all = world.keys().alive_all();
+        tokio::select! {
+            r = wait_for_agents(&session, &alive_all, n, cli.wait_timeout) => r?,
+            () = &mut shutdown => {
+                let _ = session.close().await;
+                return Ok(());
+            }
+        }
+        anyhow::ensure!(
+            cli.settle.is_finite() && cli.settle >= 0.0,
+            "--settle must be >= 0"
+        );
+        tokio::time::sleep(std::time::Duration::from_secs_f64(cli.settle)).await;
+    }
+    let record = world.run(&session, shutdown).await?;
     if let Some(path) = &cli.record {
         let json = serde_json::to_string(&record)?;
         std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
@@ -80,6 +108,45 @@ async fn main() -> anyhow::Result<()> {
         .close()
         .await
         .map_err(|e| anyhow::anyhow!("closing the zenoh session: {e}"))?;
+    Ok(())
+}
+
+/// Waits until `n` distinct agents hold a liveliness token under `alive_all`.
+async fn wait_for_agents(
+    session: &zenoh::Session,
+    alive_all: &str,
+    n: usize,
+    timeout: f64,
+) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        timeout.is_finite() && timeout > 0.0,
+        "--wait-timeout {timeout} must be a positive number of seconds"
+    );
+    let sub = session
+        .liveliness()
+        .declare_subscriber(alive_all)
+        .history(true)
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to {alive_all}: {e}"))?;
+    let mut alive = std::collections::BTreeSet::new();
+    let wait = async {
+        while alive.len() < n {
+            let sample = sub
+                .recv_async()
+                .await
+                .map_err(|e| anyhow::anyhow!("liveliness subscription closed: {e}"))?;
+            let key = sample.key_expr().as_str().to_string();
+            match sample.kind() {
+                zenoh::sample::SampleKind::Put => alive.insert(key),
+                zenoh::sample::SampleKind::Delete => alive.remove(&key),
+            };
+        }
+        anyhow::Ok(())
+    };
+    tokio::time::timeout(std::time::Duration::from_secs_f64(timeout), wait)
+        .await
+        .map_err(|_| anyhow::anyhow!("fewer than {n} agents alive after {timeout} s"))??;
+    tracing::info!(agents = n, "every agent alive: starting the clock");
     Ok(())
 }
 

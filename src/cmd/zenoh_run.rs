@@ -1,0 +1,944 @@
+//! `swarm run --zenoh SCENARIO [--only N] [--report DIR] [--seed N] [--time-scale S]`:
+//! every selected variant as a swarm of processes talking over Zenoh on loopback.
+//!
+//! Per variant: a free loopback port; the world (`swarm-sim`, listening on it, recording,
+//! holding its clock until every agent is alive), the radio emulator (`net-emulator`) and
+//! one `swarm-agent` per drone, all connecting to it; this process is a Zenoh peer too
+//! and subscribes to every agent's telemetry and to the radio keys. When the world
+//! reaches the scenario's duration it writes its record and exits; the emulator's
+//! counters are queried, every child is stopped (SIGTERM, then SIGKILL after a grace
+//! period; also on error and on Ctrl-C/SIGTERM, through [`Children`]'s `Drop`), and the
+//! measures are computed as the embedded run computes them ([`compute_metrics`]):
+//! positions, collisions and the goal from the world's record, teams, splits, merges,
+//! formation broken, compute and message costs from the telemetry.
+//!
+//! `DIR/metrics.json` holds the same `runs` and `summary` as the embedded mode, plus
+//! `zenoh`: per run the wall time, the relay latency of the radio (from an agent's
+//! `radio/<a>/out` to a receiver's `radio/<b>/in`, as seen by this peer), each agent's
+//! bytes and messages per iteration and drop counters, and the emulator's counters.
+//! `DIR/processes-<variant>.json` (written once everything is started) names the
+//! endpoint and the children's pids, `DIR/logs-<variant>/` their standard error.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::hash::{DefaultHasher, Hash, Hasher};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, anyhow, bail};
+use geom::Vec3;
+use protocol::AgentId;
+use serde::{Deserialize, Serialize};
+use sim::metrics::{Collisions, DistanceAccumulator, Percentiles, RunMetrics};
+use sim::{Scenario, TeamEvents, Variant};
+use transport::SessionOverrides;
+use transport::keys::Keys;
+use transport::messages::{self, Telemetry};
+
+/// The arguments of `swarm run --zenoh`.
+pub struct ZenohRunArgs {
+    pub scenario: PathBuf,
+    pub report: Option<PathBuf>,
+    pub only: Option<usize>,
+    pub seed: Option<u64>,
+    pub time_scale: f64,
+    pub zenoh_config: PathBuf,
+}
+
+/// Time a child gets between SIGTERM and SIGKILL.
+const GRACE: Duration = Duration::from_secs(3);
+/// Wall time allowed for the processes to start and meet.
+const STARTUP: Duration = Duration::from_secs(60);
+
+/// The `zenoh` part of one run in metrics.json.
+#[derive(Debug, Clone, Serialize)]
+pub struct ZenohRun {
+    pub variant: usize,
+    pub label: String,
+    pub endpoint: String,
+    pub time_scale: f64,
+    /// Wall seconds from the first process started to the last one stopped.
+    pub wall_s: f64,
+    /// Wall seconds the world's clock ran.
+    pub world_wall_s: f64,
+    /// Relay latency of the radio (ms of wall time): `radio/<a>/out` to `radio/<b>/in`.
+    pub radio_hop_latency_ms: LatencyStats,
+    /// Per agent id, over all its incarnations.
+    pub agents: BTreeMap<AgentId, AgentCost>,
+    pub telemetry_received: u64,
+    pub telemetry_malformed: u64,
+    pub setpoints: u64,
+    pub malformed_setpoints: u64,
+    /// The emulator's `emulator/counters` answer at the end of the run.
+    pub emulator: Option<serde_json::Value>,
+    /// Children that were not running any more when the run ended, with their status.
+    pub exited_early: BTreeMap<String, String>,
+}
+
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct LatencyStats {
+    pub median: Option<f64>,
+    pub p99: Option<f64>,
+    pub max: Option<f64>,
+    pub samples: u64,
+}
+
+/// One agent's costs (sums over its incarnations: a restart resets its counters).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct AgentCost {
+    pub iterations: u64,
+    pub messages_sent: u64,
+    pub bytes_sent: u64,
+    pub messages_received: u64,
+    pub bytes_per_iteration: f64,
+    pub messages_per_iteration: f64,
+    /// Incarnations seen (2 after one restart).
+    pub incarnations: u64,
+    /// The latest telemetry's drop counters of each incarnation, summed.
+    pub dropped: BTreeMap<String, u64>,
+}
+
+/// metrics.json of the Zenoh mode.
+#[derive(Debug, Serialize)]
+struct Report {
+    #[serde(flatten)]
+    metrics: sim::MetricsReport,
+    zenoh: Vec<ZenohRun>,
+}
+
+/// What this mode reads of the world's `--record` file.
+#[derive(Debug, Clone, Deserialize)]
+pub struct WorldRecord {
+    pub end_time: f64,
+    pub collisions: RecordCollisions,
+    pub setpoints: u64,
+    pub malformed_setpoints: u64,
+    pub samples: Vec<RecordSample>,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct RecordCollisions {
+    pub robot_robot: u64,
+    pub robot_obstacle: u64,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct RecordSample {
+    pub time: f64,
+    pub agent: AgentId,
+    pub position: [f64; 3],
+}
+
+/// `DIR/processes-<label>.json`.
+#[derive(Debug, Serialize)]
+struct Processes<'a> {
+    endpoint: &'a str,
+    swarm_id: u32,
+    zenoh_config: &'a Path,
+    pids: BTreeMap<String, u32>,
+}
+
+pub fn run(args: &ZenohRunArgs) -> anyhow::Result<()> {
+    let path = &args.scenario;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let scenario = Scenario::from_toml_str(&text).with_context(|| format!("{}", path.display()))?;
+    if !(args.time_scale.is_finite() && args.time_scale > 0.0) {
+        bail!("--time-scale {} must be a positive number", args.time_scale);
+    }
+    if !args.zenoh_config.is_file() {
+        bail!(
+            "zenoh config {} not found (--zenoh-config)",
+            args.zenoh_config.display()
+        );
+    }
+    let seed = args.seed.unwrap_or(scenario.seed);
+    let variants = scenario.variants();
+    let count = variants.len();
+    let selected: Vec<Variant> = match args.only {
+        Some(n) if n >= count => {
+            bail!("--only {n}: the scenario has {count} variants (0..{count})")
+        }
+        Some(n) => vec![variants[n]],
+        None => variants,
+    };
+    let bins = Binaries::locate()?;
+    let dir = args
+        .report
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("reports").join(&scenario.name));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let started = Instant::now();
+    let mut runs = Vec::new();
+    let mut extras = Vec::new();
+    for v in selected {
+        let ctx = VariantRun {
+            args,
+            scenario: &scenario,
+            variant: v,
+            seed,
+            bins: &bins,
+            dir: &dir,
+        };
+        let (metrics, zenoh) = runtime
+            .block_on(async {
+                tokio::select! {
+                    r = ctx.run() => r,
+                    () = shutdown_signal() => Err(anyhow!("interrupted")),
+                }
+            })
+            .with_context(|| format!("{}: variant {}", path.display(), v.label()))?;
+        runs.push(metrics);
+        extras.push(zenoh);
+    }
+    let wall = started.elapsed().as_secs_f64();
+    let report = Report {
+        metrics: sim::MetricsReport::new(runs),
+        zenoh: extras,
+    };
+    let metrics_path = dir.join("metrics.json");
+    std::fs::write(&metrics_path, serde_json::to_string_pretty(&report)?)
+        .with_context(|| format!("cannot write {}", metrics_path.display()))?;
+
+    let mut table = super::run::table(&report.metrics, path)?;
+    for z in &report.zenoh {
+        let l = &z.radio_hop_latency_ms;
+        let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
+        table.push_str(&format!(
+            "{}: world {:.1} s wall at time scale {}, radio hop latency median {} ms p99 {} ms ({} hops)\n",
+            z.label,
+            z.world_wall_s,
+            z.time_scale,
+            f(l.median),
+            f(l.p99),
+            l.samples
+        ));
+    }
+    table.push_str(&format!(
+        "{} runs of {} s simulated over Zenoh in {wall:.2} s wall; report in {}",
+        report.metrics.runs.len(),
+        scenario.duration,
+        dir.display()
+    ));
+    super::print_stdout(&table)
+}
+
+/// The sibling binaries of this executable.
+struct Binaries {
+    world: PathBuf,
+    emulator: PathBuf,
+    agent: PathBuf,
+}
+
+impl Binaries {
+    fn locate() -> anyhow::Result<Self> {
+        let exe = std::env::current_exe().context("locating the swarm executable")?;
+        let dir = exe
+            .parent()
+            .ok_or_else(|| anyhow!("{} has no parent directory", exe.display()))?;
+        let find = |name: &str| {
+            let p = dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+            if p.is_file() {
+                Ok(p)
+            } else {
+                Err(anyhow!(
+                    "{} not found next to {} (build the workspace: cargo build --release --workspace)",
+                    p.display(),
+                    exe.display()
+                ))
+            }
+        };
+        Ok(Self {
+            world: find("swarm-sim")?,
+            emulator: find("net-emulator")?,
+            agent: find("swarm-agent")?,
+        })
+    }
+}
+
+/// Child processes, stopped when dropped: SIGTERM to all, SIGKILL after [`GRACE`].
+#[derive(Default)]
+pub struct Children {
+    procs: Vec<(String, Child, Option<ExitStatus>)>,
+}
+
+impl Children {
+    fn spawn(&mut self, name: &str, cmd: &mut Command) -> anyhow::Result<u32> {
+        let child = cmd
+            .spawn()
+            .with_context(|| format!("starting {name} ({cmd:?})"))?;
+        let pid = child.id();
+        self.procs.push((name.to_string(), child, None));
+        Ok(pid)
+    }
+
+    /// The exit status of `name` if it has exited.
+    fn exited(&mut self, name: &str) -> Option<ExitStatus> {
+        let (_, child, status) = self.procs.iter_mut().find(|(n, _, _)| n == name)?;
+        if status.is_none() {
+            *status = child.try_wait().ok().flatten();
+        }
+        *status
+    }
+
+    /// Names and statuses of the children that have exited.
+    fn exited_all(&mut self) -> BTreeMap<String, String> {
+        let names: Vec<String> = self.procs.iter().map(|(n, _, _)| n.clone()).collect();
+        names
+            .into_iter()
+            .filter_map(|n| self.exited(&n).map(|s| (n, s.to_string())))
+            .collect()
+    }
+
+    fn stop_all(&mut self) {
+        for (_, child, status) in &mut self.procs {
+            if status.is_none() && child.try_wait().ok().flatten().is_none() {
+                terminate(child);
+            }
+        }
+        let until = Instant::now() + GRACE;
+        for (_, child, status) in &mut self.procs {
+            if status.is_some() {
+                continue;
+            }
+            loop {
+                match child.try_wait() {
+                    Ok(Some(s)) => {
+                        *status = Some(s);
+                        break;
+                    }
+                    Ok(None) if Instant::now() < until => {
+                        std::thread::sleep(Duration::from_millis(20));
+                    }
+                    _ => {
+                        let _ = child.kill();
+                        *status = child.wait().ok();
+                        break;
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        self.stop_all();
+    }
+}
+
+fn terminate(child: &Child) {
+    #[cfg(unix)]
+    {
+        if let Ok(pid) = libc::pid_t::try_from(child.id()) {
+            // SAFETY: kill(2) with a pid of our own unreaped child has no memory effects.
+            unsafe {
+                libc::kill(pid, libc::SIGTERM);
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = child;
+    }
+}
+
+/// Makes the child die with this process (Linux), so that not even a SIGKILL of this
+/// process leaves the swarm running.
+fn die_with_parent(cmd: &mut Command) -> &mut Command {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::process::CommandExt;
+        // SAFETY: prctl is async-signal-safe and touches no memory of the parent.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+                Ok(())
+            });
+        }
+    }
+    cmd
+}
+
+/// Resolves on Ctrl-C or SIGTERM.
+async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        if let Ok(mut term) = signal(SignalKind::terminate()) {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+            return;
+        }
+    }
+    let _ = tokio::signal::ctrl_c().await;
+}
+
+fn free_port() -> anyhow::Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?;
+    Ok(l.local_addr().context("finding a free port")?.port())
+}
+
+struct VariantRun<'a> {
+    args: &'a ZenohRunArgs,
+    scenario: &'a Scenario,
+    variant: Variant,
+    seed: u64,
+    bins: &'a Binaries,
+    dir: &'a Path,
+}
+
+/// What this peer collected during a run.
+#[derive(Default)]
+struct Collected {
+    telemetry: Vec<Telemetry>,
+    telemetry_malformed: u64,
+    /// Hash of (sender, payload) of recent `out` samples and when they were seen.
+    outs: HashMap<u64, Instant>,
+    hop_latency_ms: Vec<f64>,
+}
+
+fn payload_hash(bytes: &[u8]) -> u64 {
+    let mut h = DefaultHasher::new();
+    bytes.hash(&mut h);
+    h.finish()
+}
+
+impl VariantRun<'_> {
+    async fn run(&self) -> anyhow::Result<(RunMetrics, ZenohRun)> {
+        let started = Instant::now();
+        let label = self.variant.label();
+        let scenario_path = &self.args.scenario;
+        let zcfg = &self.args.zenoh_config;
+        let logs = self.dir.join(format!("logs-{label}"));
+        std::fs::create_dir_all(&logs)
+            .with_context(|| format!("cannot create {}", logs.display()))?;
+        let record_path = self.dir.join(format!("record-{label}.json"));
+        let _ = std::fs::remove_file(&record_path);
+        let port = free_port()?;
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let keys = Keys::new(self.scenario.swarm_id);
+        let mut agent_ids: Vec<AgentId> = self.scenario.agents.iter().map(|a| a.id).collect();
+        agent_ids.sort_unstable();
+        let log = |name: &str| -> anyhow::Result<Stdio> {
+            let p = logs.join(format!("{name}.log"));
+            let f = std::fs::File::create(&p)
+                .with_context(|| format!("cannot create {}", p.display()))?;
+            Ok(Stdio::from(f))
+        };
+
+        let mut children = Children::default();
+        let mut pids = BTreeMap::new();
+        let variant = self.variant.index.to_string();
+        let seed = self.seed.to_string();
+        let time_scale = self.args.time_scale.to_string();
+        let pid = children.spawn(
+            "world",
+            die_with_parent(
+                Command::new(&self.bins.world)
+                    .arg("--scenario")
+                    .arg(scenario_path)
+                    .args(["--variant", &variant, "--seed", &seed])
+                    .arg("--zenoh-config")
+                    .arg(zcfg)
+                    .args(["--listen", &endpoint, "--time-scale", &time_scale])
+                    .arg("--record")
+                    .arg(&record_path)
+                    .args(["--wait-agents", &agent_ids.len().to_string()])
+                    .args(["--wait-timeout", &STARTUP.as_secs().to_string()])
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::null())
+                    .stderr(log("world")?),
+            ),
+        )?;
+        pids.insert("world".to_string(), pid);
+
+        // This peer: connects to the world (retrying until it listens).
+        let overrides = SessionOverrides {
+            listen: Vec::new(),
+            connect: vec![endpoint.clone()],
+        };
+        let session = tokio::time::timeout(STARTUP, transport::session::open(zcfg, &overrides))
+            .await
+            .map_err(|_| anyhow!("no Zenoh session to the world at {endpoint}"))??;
+        let result = self
+            .drive(
+                &session,
+                &keys,
+                &endpoint,
+                &agent_ids,
+                &mut children,
+                &mut pids,
+                &log,
+            )
+            .await;
+        let exited_early = children.exited_all();
+        children.stop_all();
+        let _ = session.close().await;
+        let (mut collected, world_wall, emulator) = result?;
+        let text = std::fs::read_to_string(&record_path)
+            .with_context(|| format!("the world wrote no record {}", record_path.display()))?;
+        let record: WorldRecord = serde_json::from_str(&text)
+            .with_context(|| format!("reading {}", record_path.display()))?;
+        let radio = emulator
+            .as_ref()
+            .and_then(|e| e.get("radio"))
+            .and_then(|r| serde_json::from_value::<net_emulator::Counters>(r.clone()).ok())
+            .unwrap_or_default();
+        collected
+            .telemetry
+            .sort_by(|a, b| a.time.total_cmp(&b.time));
+        let metrics = compute_metrics(
+            self.scenario,
+            self.variant,
+            self.seed,
+            &record,
+            &collected.telemetry,
+            radio,
+        );
+        let mut lat = collected.hop_latency_ms.clone();
+        lat.sort_by(f64::total_cmp);
+        let p = Percentiles::of(&lat);
+        let zenoh = ZenohRun {
+            variant: self.variant.index,
+            label,
+            endpoint,
+            time_scale: self.args.time_scale,
+            wall_s: started.elapsed().as_secs_f64(),
+            world_wall_s: world_wall,
+            radio_hop_latency_ms: LatencyStats {
+                median: p.median,
+                p99: p.p99,
+                max: lat.last().copied(),
+                samples: lat.len() as u64,
+            },
+            agents: agent_costs(&collected.telemetry),
+            telemetry_received: collected.telemetry.len() as u64,
+            telemetry_malformed: collected.telemetry_malformed,
+            setpoints: record.setpoints,
+            malformed_setpoints: record.malformed_setpoints,
+            emulator,
+            exited_early: exited_early
+                .into_iter()
+                .filter(|(n, _)| n != "world")
+                .collect(),
+        };
+        Ok((metrics, zenoh))
+    }
+
+    /// Starts the emulator and the agents, collects until the world exits; returns what
+    /// was collected, the wall time the world's clock ran and the emulator's counters.
+    #[allow(clippy::too_many_arguments)]
+    async fn drive(
+        &self,
+        session: &zenoh::Session,
+        keys: &Keys,
+        endpoint: &str,
+        agent_ids: &[AgentId],
+        children: &mut Children,
+        pids: &mut BTreeMap<String, u32>,
+        log: &dyn Fn(&str) -> anyhow::Result<Stdio>,
+    ) -> anyhow::Result<(Collected, f64, Option<serde_json::Value>)> {
+        let zerr = |what: String| move |e: zenoh::Error| anyhow!("{what}: {e}");
+        let telemetry = session
+            .declare_subscriber(keys.telemetry_all())
+            .await
+            .map_err(zerr(keys.telemetry_all()))?;
+        let outs = session
+            .declare_subscriber(keys.radio_out_all())
+            .await
+            .map_err(zerr(keys.radio_out_all()))?;
+        let ins = session
+            .declare_subscriber(keys.radio_in_all())
+            .await
+            .map_err(zerr(keys.radio_in_all()))?;
+        let clock = session
+            .declare_subscriber(keys.clock())
+            .await
+            .map_err(zerr(keys.clock()))?;
+        let scenario_path = &self.args.scenario;
+        let zcfg = &self.args.zenoh_config;
+        let variant = self.variant.index.to_string();
+        let seed = self.seed.to_string();
+
+        let pid = children.spawn(
+            "emulator",
+            die_with_parent(
+                Command::new(&self.bins.emulator)
+                    .arg("--scenario")
+                    .arg(scenario_path)
+                    .args(["--variant", &variant, "--seed", &seed])
+                    .arg("--zenoh-config")
+                    .arg(zcfg)
+                    .args(["--connect", endpoint])
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::null())
+                    .stderr(log("emulator")?),
+            ),
+        )?;
+        pids.insert("emulator".to_string(), pid);
+        // The emulator is up when it answers; agents start after it, so that it hears
+        // their first broadcasts.
+        let until = Instant::now() + STARTUP;
+        while query_counters(session, keys).await.is_none() {
+            if let Some(s) = children.exited("emulator") {
+                bail!("the emulator exited at start ({s})");
+            }
+            if Instant::now() > until {
+                bail!("the emulator did not answer within {STARTUP:?}");
+            }
+        }
+        for &id in agent_ids {
+            let name = format!("agent-{id}");
+            let pid = children.spawn(
+                &name,
+                die_with_parent(
+                    Command::new(&self.bins.agent)
+                        .args(["--id", &id.to_string(), "--variant", &variant])
+                        .arg("--scenario")
+                        .arg(scenario_path)
+                        .arg("--zenoh-config")
+                        .arg(zcfg)
+                        .args(["--emulated", "--connect", endpoint])
+                        .env(
+                            "RUST_LOG",
+                            std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into()),
+                        )
+                        .stdin(Stdio::null())
+                        .stdout(Stdio::null())
+                        .stderr(log(&name)?),
+                ),
+            )?;
+            pids.insert(name, pid);
+        }
+        let label = self.variant.label();
+        let processes = Processes {
+            endpoint,
+            swarm_id: self.scenario.swarm_id,
+            zenoh_config: zcfg,
+            pids: pids.clone(),
+        };
+        let path = self.dir.join(format!("processes-{label}.json"));
+        let tmp = path.with_extension("json.tmp");
+        std::fs::write(&tmp, serde_json::to_string_pretty(&processes)?)
+            .and_then(|()| std::fs::rename(&tmp, &path))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+
+        let sim_wall = self.scenario.duration / self.args.time_scale;
+        let deadline = Instant::now() + STARTUP + Duration::from_secs_f64(sim_wall * 2.0 + 30.0);
+        let mut collected = Collected::default();
+        let mut first_clock: Option<Instant> = None;
+        let mut poll = tokio::time::interval(Duration::from_millis(50));
+        let status = loop {
+            tokio::select! {
+                Ok(s) = telemetry.recv_async() => {
+                    match messages::decode::<Telemetry>(&s.payload().to_bytes()) {
+                        Ok(t) => collected.telemetry.push(t),
+                        Err(_) => collected.telemetry_malformed += 1,
+                    }
+                }
+                Ok(s) = outs.recv_async() => {
+                    let h = payload_hash(&s.payload().to_bytes());
+                    collected.outs.insert(h, Instant::now());
+                }
+                Ok(s) = ins.recv_async() => {
+                    let h = payload_hash(&s.payload().to_bytes());
+                    if let Some(at) = collected.outs.get(&h) {
+                        collected.hop_latency_ms.push(at.elapsed().as_secs_f64() * 1e3);
+                    }
+                }
+                Ok(_) = clock.recv_async(), if first_clock.is_none() => {
+                    first_clock = Some(Instant::now());
+                }
+                _ = poll.tick() => {
+                    if let Some(s) = children.exited("world") {
+                        break s;
+                    }
+                    if Instant::now() > deadline {
+                        bail!("the world did not finish within {:?}", deadline - Instant::now());
+                    }
+                    let old = Instant::now() - Duration::from_secs(5);
+                    collected.outs.retain(|_, at| *at > old);
+                }
+            }
+        };
+        if !status.success() {
+            bail!(
+                "the world exited with {status}; see {}",
+                self.dir.join(format!("logs-{label}/world.log")).display()
+            );
+        }
+        let world_wall = first_clock.map_or(0.0, |t| t.elapsed().as_secs_f64());
+        // Telemetry still queued.
+        while let Ok(Some(s)) = telemetry.try_recv() {
+            if let Ok(t) = messages::decode::<Telemetry>(&s.payload().to_bytes()) {
+                collected.telemetry.push(t);
+            }
+        }
+        let emulator = query_counters(session, keys).await;
+        Ok((collected, world_wall, emulator))
+    }
+}
+
+/// The emulator's counters (JSON), if it answers within a second.
+async fn query_counters(session: &zenoh::Session, keys: &Keys) -> Option<serde_json::Value> {
+    let replies = session
+        .get(keys.emulator_counters())
+        .timeout(Duration::from_secs(1))
+        .await
+        .ok()?;
+    let reply = tokio::time::timeout(Duration::from_secs(2), replies.recv_async())
+        .await
+        .ok()?
+        .ok()?;
+    let sample = reply.into_result().ok()?;
+    serde_json::from_slice(&sample.payload().to_bytes()).ok()
+}
+
+/// Whether `next` comes from a new incarnation of `prev`'s agent: its counters went back.
+fn restarted(prev: &Telemetry, next: &Telemetry) -> bool {
+    next.iterations < prev.iterations
+        || next.messages_sent < prev.messages_sent
+        || next.messages_received < prev.messages_received
+}
+
+/// Per agent, the costs over its incarnations (a restarted agent's counters start at 0).
+fn agent_costs(telemetry: &[Telemetry]) -> BTreeMap<AgentId, AgentCost> {
+    let mut last: BTreeMap<AgentId, &Telemetry> = BTreeMap::new();
+    let mut costs: BTreeMap<AgentId, AgentCost> = BTreeMap::new();
+    let retire = |c: &mut AgentCost, t: &Telemetry| {
+        c.iterations += t.iterations;
+        c.messages_sent += t.messages_sent;
+        c.bytes_sent += t.bytes_sent;
+        c.messages_received += t.messages_received;
+        c.incarnations += 1;
+        for (k, n) in &t.dropped {
+            *c.dropped.entry(k.clone()).or_default() += n;
+        }
+    };
+    for t in telemetry {
+        if let Some(prev) = last.get(&t.agent)
+            && restarted(prev, t)
+        {
+            retire(costs.entry(t.agent).or_default(), prev);
+        }
+        last.insert(t.agent, t);
+    }
+    for (id, t) in last {
+        let c = costs.entry(id).or_default();
+        retire(c, t);
+        if c.iterations > 0 {
+            c.bytes_per_iteration = c.bytes_sent as f64 / c.iterations as f64;
+            c.messages_per_iteration = c.messages_sent as f64 / c.iterations as f64;
+        }
+    }
+    costs
+}
+
+/// An agent's telemetry older than this (simulated s) means it is down, as a crashed
+/// agent of the embedded run.
+fn stale_after(scenario: &Scenario) -> f64 {
+    (3.0 / scenario.planner.rate).max(1.0)
+}
+
+/// The measures of a run over Zenoh, as the embedded simulation computes them (module
+/// doc of `sim::metrics`): positions, goal, deadlock, collisions from the world's
+/// `record`; teams, splits, merges, formation broken, compute and message costs from the
+/// agents' `telemetry` (sorted by time), an agent's team at `t` being that of its latest
+/// telemetry if it is recent ([`stale_after`]); the radio's counters from the emulator.
+pub fn compute_metrics(
+    scenario: &Scenario,
+    v: Variant,
+    seed: u64,
+    record: &WorldRecord,
+    telemetry: &[Telemetry],
+    radio: net_emulator::Counters,
+) -> RunMetrics {
+    let mut ids: Vec<AgentId> = scenario.agents.iter().map(|a| a.id).collect();
+    ids.sort_unstable();
+    let index_of: BTreeMap<AgentId, usize> = ids.iter().enumerate().map(|(i, &a)| (a, i)).collect();
+    let team_members: Vec<Vec<usize>> = scenario
+        .teams
+        .iter()
+        .map(|t| {
+            t.members
+                .iter()
+                .filter_map(|a| index_of.get(a).copied())
+                .collect()
+        })
+        .collect();
+    let references: Vec<&protocol::Reference> =
+        scenario.teams.iter().map(|t| &t.reference).collect();
+
+    // Samples grouped by time, positions in id order.
+    let mut frames: Vec<(f64, Vec<Vec3>)> = Vec::new();
+    for s in &record.samples {
+        let Some(&i) = index_of.get(&s.agent) else {
+            continue;
+        };
+        if frames
+            .last()
+            .is_none_or(|(t, _)| (*t - s.time).abs() > 1e-9)
+        {
+            let start = frames.last().map_or_else(
+                || ids.iter().map(|_| Vec3::zeros()).collect(),
+                |(_, p)| p.clone(),
+            );
+            frames.push((s.time, start));
+        }
+        if let Some((_, p)) = frames.last_mut() {
+            p[i] = Vec3::from(s.position);
+        }
+    }
+    let goal = &scenario.goal;
+    let at_goal = |k: usize, t: f64, p: &[Vec3]| {
+        sim::team_at_goal(
+            goal,
+            references[k].position_at(t),
+            team_members[k].iter().map(|&i| p[i]),
+        )
+    };
+    let time_to_goal = frames
+        .iter()
+        .find(|(t, p)| (0..team_members.len()).all(|k| at_goal(k, *t, p)))
+        .map(|(t, _)| *t);
+    let history: Vec<(f64, Vec<Vec3>)> = frames
+        .iter()
+        .map(|(t, p)| {
+            (
+                *t,
+                team_members
+                    .iter()
+                    .map(|m| sim::centroid(m.iter().map(|&i| p[i])))
+                    .collect(),
+            )
+        })
+        .collect();
+    let success = time_to_goal.is_some();
+    let end = record.end_time;
+    let deadlock = !success
+        && frames.last().is_some_and(|(t, p)| {
+            sim::deadlocked(goal, *t, &history, team_members.len(), |k| {
+                at_goal(k, *t, p)
+            })
+        });
+
+    // Telemetry per agent in time order.
+    let mut per_agent: Vec<Vec<&Telemetry>> = vec![Vec::new(); ids.len()];
+    for t in telemetry {
+        if let Some(&i) = index_of.get(&t.agent) {
+            per_agent[i].push(t);
+        }
+    }
+    let stale = stale_after(scenario);
+    let view = |i: usize, t: f64| -> Option<&Telemetry> {
+        let list = &per_agent[i];
+        let k = list.partition_point(|x| x.time <= t + 1e-9);
+        let latest = *list.get(k.checked_sub(1)?)?;
+        (t - latest.time <= stale).then_some(latest)
+    };
+
+    let dt = scenario.simulation.motion_step;
+    let steps = (end / dt).round() as u64;
+    let (mut time_split, mut time_broken, mut max_teams) = (0.0, 0.0, 0usize);
+    for k in 0..=steps {
+        let t = k as f64 * dt;
+        let step = if k == 0 { 0.0 } else { dt };
+        let views: Vec<&Telemetry> = (0..ids.len()).filter_map(|i| view(i, t)).collect();
+        let distinct: BTreeSet<u64> = views.iter().map(|x| x.team).collect();
+        max_teams = max_teams.max(distinct.len());
+        if distinct.len() > 1 {
+            time_split += step;
+        }
+        if views.iter().any(|x| x.target.is_some() && !x.in_region) {
+            time_broken += step;
+        }
+    }
+    let mut distances = DistanceAccumulator::default();
+    for (t, p) in &frames {
+        let teams: Vec<Option<u64>> = (0..ids.len())
+            .map(|i| view(i, *t).map(|x| x.team))
+            .collect();
+        for i in 0..ids.len() {
+            for j in i + 1..ids.len() {
+                if let (Some(a), Some(b)) = (teams[i], teams[j])
+                    && a == b
+                {
+                    distances.push((p[i] - p[j]).norm());
+                }
+            }
+        }
+    }
+    let mut events = TeamEvents::default();
+    for t in telemetry.iter().filter(|t| t.time <= end + 1e-9) {
+        for e in &t.events {
+            events.record(e);
+        }
+    }
+    // One compute sample per iteration (the driver reports the last complete one).
+    let mut compute = Vec::new();
+    for list in &per_agent {
+        let mut seen = 0u64;
+        let mut prev: Option<&Telemetry> = None;
+        for t in list {
+            if prev.is_some_and(|p| restarted(p, t)) {
+                seen = 0;
+            }
+            prev = Some(t);
+            if t.iterations > seen && t.iterations > 1 && t.compute_us > 0.0 {
+                compute.push(t.compute_us);
+            }
+            seen = seen.max(t.iterations);
+        }
+    }
+    let costs = agent_costs(telemetry);
+    let iterations: u64 = costs.values().map(|c| c.iterations).sum();
+    let per_iteration = |x: u64| {
+        if iterations == 0 {
+            0.0
+        } else {
+            x as f64 / iterations as f64
+        }
+    };
+    let final_teams = (0..ids.len())
+        .filter_map(|i| view(i, end).map(|x| x.team))
+        .collect::<BTreeSet<_>>()
+        .len();
+    RunMetrics {
+        scenario: scenario.name.clone(),
+        variant: v.index,
+        label: v.label(),
+        method: v.method,
+        obstacle_consensus: v.obstacle_consensus,
+        start_offset: [v.start_offset.x, v.start_offset.y, v.start_offset.z],
+        seed,
+        duration_s: end,
+        success,
+        time_to_goal_s: time_to_goal,
+        collisions: Collisions {
+            robot_robot: record.collisions.robot_robot,
+            robot_obstacle: record.collisions.robot_obstacle,
+        },
+        inter_agent_distance_m: distances.stats(),
+        time_split_s: time_split,
+        max_teams,
+        time_broken_s: time_broken,
+        splits: events.splits(),
+        merges: events.merges(),
+        deadlock,
+        compute_us_per_agent_iteration: Percentiles::of(&compute),
+        messages_per_agent_iteration: per_iteration(costs.values().map(|c| c.messages_sent).sum()),
+        bytes_per_agent_iteration: per_iteration(costs.values().map(|c| c.bytes_sent).sum()),
+        agent_iterations: iterations,
+        final_teams,
+        radio,
+        compute_samples_us: compute,
+    }
+}

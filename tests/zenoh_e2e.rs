@@ -1,0 +1,542 @@
+//! `swarm run --zenoh` end to end: real processes (world, radio emulator, one agent per
+//! drone, the orchestrating `swarm`), real Zenoh sessions on loopback (free ports, no
+//! multicast), faults injected live. The peer binaries must be built next to `swarm`
+//! (`cargo build --release --workspace`). The runs share the machine: one at a time.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use transport::keys::Keys;
+use transport::messages::{self, Telemetry};
+use transport::session::{self, SessionOverrides};
+use zenoh::Session;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::Sample;
+
+/// One swarm at a time: the runs are real time and the CI machine has two cores.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+const SCENARIO: &str = "configs/scenarios/thesis-static.toml";
+
+fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn swarm() -> &'static str {
+    env!("CARGO_BIN_EXE_swarm")
+}
+
+/// A peer binary next to `swarm`, or a panic saying how to build it.
+fn peer_binary(name: &str) -> PathBuf {
+    let dir = Path::new(swarm()).parent().expect("swarm has a directory");
+    let p = dir.join(name);
+    assert!(
+        p.is_file(),
+        "{} is missing: build the peers into the same target dir first \
+         (cargo build --release --workspace)",
+        p.display()
+    );
+    p
+}
+
+/// Kills its children on drop (also when a test fails).
+#[derive(Default)]
+struct Guard(Vec<Child>);
+
+impl Guard {
+    fn spawn(&mut self, cmd: &mut Command) -> u32 {
+        let child = cmd.spawn().expect("spawn");
+        let pid = child.id();
+        self.0.push(child);
+        pid
+    }
+
+    /// Waits for the first child to exit (the orchestrator), within `limit`.
+    fn wait_first(&mut self, limit: Duration) -> std::process::ExitStatus {
+        let start = Instant::now();
+        loop {
+            if let Some(s) = self.0[0].try_wait().expect("try_wait") {
+                return s;
+            }
+            assert!(
+                start.elapsed() < limit,
+                "swarm run did not end in {limit:?}"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            if c.try_wait().ok().flatten().is_none() {
+                // SIGTERM first, so that `swarm` stops its own children.
+                let _ = Command::new("kill")
+                    .args(["-TERM", &c.id().to_string()])
+                    .status();
+            }
+        }
+        for c in &mut self.0 {
+            let until = Instant::now() + Duration::from_secs(5);
+            while c.try_wait().ok().flatten().is_none() && Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn tempdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("swarm-zenoh-e2e-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+fn zenoh_cmd(variant: usize, time_scale: f64, report: &Path) -> Command {
+    peer_binary("swarm-sim");
+    peer_binary("net-emulator");
+    peer_binary("swarm-agent");
+    let mut c = Command::new(swarm());
+    c.current_dir(repo())
+        .args(["run", "--zenoh", SCENARIO, "--only", &variant.to_string()])
+        .args(["--time-scale", &time_scale.to_string()])
+        .arg("--report")
+        .arg(report)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    c
+}
+
+fn metrics(report: &Path) -> Value {
+    let text = std::fs::read_to_string(report.join("metrics.json")).expect("metrics.json");
+    serde_json::from_str(&text).expect("metrics.json parses")
+}
+
+fn embedded(variant: usize) -> Value {
+    let dir = tempdir(&format!("embedded-{variant}"));
+    let out: Output = Command::new(swarm())
+        .current_dir(repo())
+        .args(["run", SCENARIO, "--only", &variant.to_string()])
+        .arg("--report")
+        .arg(&dir)
+        .output()
+        .expect("swarm run");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    metrics(&dir)["runs"][0].clone()
+}
+
+/// The processes file of a running `swarm run --zenoh`, once written.
+fn processes(report: &Path, label: &str, limit: Duration) -> Value {
+    let path = report.join(format!("processes-{label}.json"));
+    let start = Instant::now();
+    loop {
+        if let Ok(text) = std::fs::read_to_string(&path) {
+            return serde_json::from_str(&text).expect("processes file parses");
+        }
+        assert!(start.elapsed() < limit, "{} not written", path.display());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+async fn observer(endpoint: &str) -> Session {
+    let overrides = SessionOverrides {
+        listen: vec![],
+        connect: vec![endpoint.to_string()],
+    };
+    session::open(&repo().join("configs/zenoh/loopback.json5"), &overrides)
+        .await
+        .expect("observer session")
+}
+
+fn keys() -> Keys {
+    let text = std::fs::read_to_string(repo().join(SCENARIO)).expect("scenario");
+    Keys::new(
+        sim::Scenario::from_toml_str(&text)
+            .expect("scenario parses")
+            .swarm_id,
+    )
+}
+
+/// The latest telemetry of every agent, as it arrives.
+struct Watch {
+    sub: Subscriber<FifoChannelHandler<Sample>>,
+    latest: BTreeMap<u32, Telemetry>,
+}
+
+impl Watch {
+    async fn new(s: &Session) -> Self {
+        let sub = s
+            .declare_subscriber(keys().telemetry_all())
+            .await
+            .expect("telemetry subscriber");
+        Self {
+            sub,
+            latest: BTreeMap::new(),
+        }
+    }
+
+    /// Receives telemetry until `done` holds of the latest per agent, within `limit` of
+    /// wall time; the latest telemetry that made it hold.
+    async fn until(
+        &mut self,
+        what: &str,
+        limit: Duration,
+        done: impl Fn(&BTreeMap<u32, Telemetry>) -> bool,
+    ) -> Telemetry {
+        let r = tokio::time::timeout(limit, async {
+            loop {
+                let s = self.sub.recv_async().await.expect("telemetry");
+                let t: Telemetry =
+                    messages::decode(&s.payload().to_bytes()).expect("telemetry decodes");
+                self.latest.insert(t.agent, t.clone());
+                if done(&self.latest) {
+                    return t;
+                }
+            }
+        })
+        .await;
+        match r {
+            Ok(t) => t,
+            Err(_) => panic!(
+                "not within {limit:?}: {what}; latest teams: {:?}",
+                self.latest
+                    .values()
+                    .map(|t| (t.agent, t.time, t.team, t.members.clone()))
+                    .collect::<Vec<_>>()
+            ),
+        }
+    }
+}
+
+fn fault(endpoint: &str, args: &[&str]) {
+    let out = Command::new(swarm())
+        .current_dir(repo())
+        .arg("fault")
+        .args(args)
+        .args([
+            "--connect",
+            endpoint,
+            "--swarm-id",
+            &keys_swarm_id().to_string(),
+        ])
+        .args(["--timeout", "20"])
+        .output()
+        .expect("swarm fault");
+    assert!(
+        out.status.success(),
+        "swarm fault {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn keys_swarm_id() -> u32 {
+    keys()
+        .prefix()
+        .rsplit('/')
+        .next()
+        .and_then(|s| s.parse().ok())
+        .expect("swarm id")
+}
+
+/// `n` agents that all report the same team id and `n` members.
+fn all_one_team(m: &BTreeMap<u32, Telemetry>, n: usize) -> bool {
+    let first = m.values().next().map(|t| t.team);
+    m.len() == n
+        && m.values()
+            .all(|t| t.members.len() == n && Some(t.team) == first)
+}
+
+fn assert_clean_finish(guard: &mut Guard, report: &Path, limit: Duration) -> Value {
+    let status = guard.wait_first(limit);
+    assert!(status.success(), "swarm run --zenoh failed: {status}");
+    let m = metrics(report);
+    let run = &m["runs"][0];
+    assert_eq!(run["collisions"]["robot_robot"], 0, "{run}");
+    assert_eq!(run["collisions"]["robot_obstacle"], 0, "{run}");
+    m
+}
+
+#[test]
+fn frontal_case_over_zenoh_reaches_the_reference_without_collision() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let report = tempdir("frontal");
+    let started = Instant::now();
+    let mut guard = Guard::default();
+    // Real time: at a time scale of 2 a loaded machine has been seen to split twice.
+    guard.spawn(&mut zenoh_cmd(6, 1.0, &report));
+    let m = assert_clean_finish(&mut guard, &report, Duration::from_secs(90));
+    let wall = started.elapsed();
+    let z = &m["runs"][0];
+    let e = embedded(6);
+    assert_eq!(z["success"], true, "{z}");
+    assert_eq!(z["success"], e["success"]);
+    assert_eq!(z["collisions"], e["collisions"], "zenoh {z}\nembedded {e}");
+    assert_eq!(z["collisions"]["robot_robot"], 0, "{z}");
+    assert_eq!(z["collisions"]["robot_obstacle"], 0, "{z}");
+    // Split and merge counts are not compared with the embedded run: in real time the
+    // agents observe the world at slightly different instants than the deterministic
+    // simulator, and whether the frontal team splits has been seen to vary (0 to 2
+    // splits) from run to run.
+    assert_eq!(z["final_teams"], 1, "{z}");
+    assert_eq!(z["deadlock"], false);
+    // Every RunMetrics field of the embedded run is there.
+    for k in e.as_object().unwrap().keys() {
+        assert!(z.get(k).is_some(), "metrics.json lacks {k}");
+    }
+    let extra = &m["zenoh"][0];
+    assert!(extra["radio_hop_latency_ms"]["samples"].as_u64().unwrap() > 100);
+    for a in 0..4 {
+        let cost = &extra["agents"][a.to_string()];
+        assert!(cost["iterations"].as_u64().unwrap() >= 15, "{cost}");
+        assert!(
+            cost["bytes_per_iteration"].as_f64().unwrap() > 0.0,
+            "{cost}"
+        );
+    }
+    eprintln!(
+        "frontal over zenoh: {:.1} s wall, radio hop latency {}",
+        wall.as_secs_f64(),
+        extra["radio_hop_latency_ms"]
+    );
+}
+
+#[test]
+fn malformed_and_oversized_radio_payloads_are_counted_and_dropped() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let report = tempdir("rogue");
+    let mut guard = Guard::default();
+    guard.spawn(&mut zenoh_cmd(6, 2.0, &report));
+    let procs = processes(&report, "06-gdofcr", Duration::from_secs(60));
+    let endpoint = procs["endpoint"].as_str().unwrap().to_string();
+    const EACH: u64 = 5;
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let rogue = observer(&endpoint).await;
+        let keys = keys();
+        let mut watch = Watch::new(&rogue).await;
+        // Telemetry from every agent means the rogue is connected to each of them (peers
+        // deliver only to peers they are directly connected to).
+        watch
+            .until("telemetry from every agent", Duration::from_secs(60), |m| {
+                m.len() == 4
+            })
+            .await;
+        // The emulator answers: connected to it too.
+        let counters = rogue
+            .get(keys.emulator_counters())
+            .timeout(Duration::from_secs(5))
+            .await
+            .unwrap();
+        counters.recv_async().await.expect("the emulator answers");
+        let oversized = vec![0xAB_u8; protocol::wire::MAX_MESSAGE_BYTES + 1];
+        for i in 0..EACH {
+            let garbage = vec![0xFF, 0x00, i as u8, 0x13, 0x37];
+            // To the emulator, as agent 0 and agent 1.
+            rogue.put(keys.radio_out(0), garbage.clone()).await.unwrap();
+            rogue
+                .put(keys.radio_out(1), oversized.clone())
+                .await
+                .unwrap();
+            // Straight to agent 2, bypassing the emulator.
+            rogue.put(keys.radio_in(2), garbage).await.unwrap();
+            rogue
+                .put(keys.radio_in(3), oversized.clone())
+                .await
+                .unwrap();
+        }
+        rogue.close().await.unwrap();
+    });
+    let m = assert_clean_finish(&mut guard, &report, Duration::from_secs(90));
+    let run = &m["runs"][0];
+    let e = embedded(6);
+    // The rogue changes nothing the agents can see: the team still reaches the
+    // reference without collision (split and merge counts vary run to run in real
+    // time, see the frontal test, so they are not compared).
+    assert_eq!(run["success"], true, "{run}");
+    assert_eq!(run["success"], e["success"], "{run}");
+    assert_eq!(run["collisions"]["robot_robot"], 0, "{run}");
+    assert_eq!(run["collisions"]["robot_obstacle"], 0, "{run}");
+    let z = &m["zenoh"][0];
+    let relay = &z["emulator"]["relay"];
+    assert_eq!(relay["malformed"], EACH, "{relay}");
+    assert_eq!(relay["oversized"], EACH, "{relay}");
+    let dropped = |a: u32| z["agents"][a.to_string()]["dropped"].clone();
+    // Drops of payloads that are no valid envelope (a stale or own message is valid).
+    let invalid = |a: u32| -> u64 {
+        dropped(a)
+            .as_object()
+            .unwrap()
+            .iter()
+            .filter(|(k, _)| k.starts_with("radio/") && !k.ends_with("Stale"))
+            .filter(|(k, _)| !k.ends_with("FromSelf"))
+            .map(|(_, n)| n.as_u64().unwrap())
+            .sum()
+    };
+    assert_eq!(invalid(2), EACH, "{}", dropped(2));
+    assert_eq!(dropped(3)["radio/Oversized"], EACH, "{}", dropped(3));
+    assert_eq!(invalid(3), EACH, "{}", dropped(3));
+    for a in [0, 1] {
+        assert_eq!(
+            invalid(a),
+            0,
+            "nothing invalid reached agent {a}: {}",
+            dropped(a)
+        );
+    }
+}
+
+#[test]
+fn a_live_partition_splits_by_connectivity_and_heal_merges() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let report = tempdir("partition");
+    let mut guard = Guard::default();
+    // Variant 0 does not split on its own (embedded: no split, no merge).
+    guard.spawn(&mut zenoh_cmd(0, 1.0, &report));
+    let procs = processes(&report, "00-gdofcr", Duration::from_secs(60));
+    let endpoint = procs["endpoint"].as_str().unwrap().to_string();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let s = observer(&endpoint).await;
+        let mut watch = Watch::new(&s).await;
+        watch
+            .until("one team of four", Duration::from_secs(60), |m| {
+                all_one_team(m, 4) && m.values().all(|t| t.time >= 1.0)
+            })
+            .await;
+        fault(&endpoint, &["partition", "0,1", "2,3"]);
+        let split = watch
+            .until("split into {0,1} and {2,3}", Duration::from_secs(30), |m| {
+                // Views shrink at once; the split is two team ids.
+                m.len() == 4
+                    && [0, 1].iter().all(|a| m[a].members == vec![0, 1])
+                    && [2, 3].iter().all(|a| m[a].members == vec![2, 3])
+                    && m[&0].team == m[&1].team
+                    && m[&2].team == m[&3].team
+                    && m[&0].team != m[&2].team
+            })
+            .await;
+        fault(&endpoint, &["heal"]);
+        let merged = watch
+            .until("merged again after heal", Duration::from_secs(30), |m| {
+                all_one_team(m, 4)
+            })
+            .await;
+        let took = merged.time - split.time;
+        eprintln!(
+            "split seen at t = {:.2} s, merged at {:.2} s",
+            split.time, merged.time
+        );
+        // A few iterations (f_f = 1 Hz), not the rest of the run.
+        assert!(took <= 6.0, "merge took {took:.2} s of simulated time");
+        s.close().await.unwrap();
+    });
+    let m = assert_clean_finish(&mut guard, &report, Duration::from_secs(90));
+    let run = &m["runs"][0];
+    // A split by connectivity renames the teams (two team ids) without an
+    // intersection-graph `Split` event, so it shows in max_teams and time_split. The
+    // count is at least 2, not exactly 2: teams per sample come from each agent's
+    // latest telemetry, and around a rename one member's report can still carry the
+    // old id while its team mate's carries the new one.
+    assert!(run["max_teams"].as_u64().unwrap() >= 2, "{run}");
+    assert!(run["time_split_s"].as_f64().unwrap() > 0.0, "{run}");
+    assert!(run["merges"].as_u64().unwrap() >= 1, "{run}");
+    assert_eq!(run["final_teams"], 1, "{run}");
+    let radio = &m["zenoh"][0]["emulator"]["relay"];
+    assert_eq!(radio["faults_applied"], 2, "{radio}");
+}
+
+#[test]
+fn a_killed_agent_is_dropped_and_rejoins_by_merging_when_restarted() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let report = tempdir("kill");
+    let mut guard = Guard::default();
+    guard.spawn(&mut zenoh_cmd(0, 1.0, &report));
+    let procs = processes(&report, "00-gdofcr", Duration::from_secs(60));
+    let endpoint = procs["endpoint"].as_str().unwrap().to_string();
+    let victim = procs["pids"]["agent-3"].as_u64().unwrap();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let s = observer(&endpoint).await;
+        let keys = keys();
+        let alive = s
+            .liveliness()
+            .declare_subscriber(keys.alive(3))
+            .await
+            .expect("liveliness subscriber");
+        let mut watch = Watch::new(&s).await;
+        watch
+            .until("one team of four", Duration::from_secs(60), |m| {
+                all_one_team(m, 4) && m.values().all(|t| t.time >= 1.0)
+            })
+            .await;
+        let status = Command::new("kill")
+            .args(["-KILL", &victim.to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let killed = Instant::now();
+        // The lease (1 s in loopback.json5) ends the token.
+        tokio::time::timeout(Duration::from_secs(10), async {
+            while alive.recv_async().await.expect("liveliness").kind()
+                != zenoh::sample::SampleKind::Delete
+            {}
+        })
+        .await
+        .expect("the token of agent 3 disappears");
+        eprintln!("token of agent 3 gone after {:?}", killed.elapsed());
+        let t_kill = watch.latest[&0].time;
+        let smaller = watch
+            .until(
+                "a team of three without agent 3",
+                Duration::from_secs(30),
+                |m| [0, 1, 2].iter().all(|a| m[a].members == vec![0, 1, 2]),
+            )
+            .await;
+        eprintln!(
+            "team of three at t = {:.2} s, {:.2} s after the kill",
+            smaller.time,
+            smaller.time - t_kill
+        );
+        let restarted = Command::new(peer_binary("swarm-agent"))
+            .current_dir(repo())
+            .args(["--id", "3", "--variant", "0", "--scenario", SCENARIO])
+            .args(["--zenoh-config", "configs/zenoh/loopback.json5"])
+            .args(["--emulated", "--rejoin", "--connect", &endpoint])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("restart agent 3");
+        guard.0.push(restarted);
+        let rejoined = watch
+            .until("agent 3 merged back", Duration::from_secs(30), |m| {
+                all_one_team(m, 4) && m[&3].time > smaller.time && m[&0].team != smaller.team
+            })
+            .await;
+        eprintln!("one team of four again at t = {:.2} s", rejoined.time);
+        s.close().await.unwrap();
+    });
+    let m = assert_clean_finish(&mut guard, &report, Duration::from_secs(90));
+    let run = &m["runs"][0];
+    assert!(run["merges"].as_u64().unwrap() >= 1, "{run}");
+    let z = &m["zenoh"][0];
+    assert_eq!(z["agents"]["3"]["incarnations"], 2, "{}", z["agents"]["3"]);
+    assert!(
+        z["exited_early"].get("agent-3").is_some(),
+        "{}",
+        z["exited_early"]
+    );
+}
