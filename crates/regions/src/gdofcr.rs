@@ -414,9 +414,20 @@ impl RegionComputer {
         {
             self.bounds.push_unit(a, b);
         }
+        // The seed points must stay in the region; the ends of the short semi-axes only
+        // where the bounds admit them: near the robot, a contracted seed (4-13) puts
+        // them across the avoidance half-space, which passes through the robot.
+        let mut required = [Vec4::zeros(); 8];
+        let mut n = 0;
+        for (k, q) in defining.iter().enumerate() {
+            if k < 2 || self.bounds.contains(q, 0.0) {
+                required[n] = *q;
+                n += 1;
+            }
+        }
         let region = inflate(
             &initial,
-            &defining,
+            &required[..n],
             &self.vertices,
             &self.bounds,
             &params.inflation,

@@ -125,3 +125,13 @@ fn scenes_with_degenerate_minkowski_sums_are_safe() {
         }
     }
 }
+
+/// A scene whose contracted goal seed once put the seed ellipsoid's short axes across the
+/// avoidance half-space, so that no relaxation gave a region.
+#[test]
+fn contracted_seeds_near_the_avoidance_plane_still_give_a_region() {
+    for n in 1..16 {
+        let scene = random_boxes(n, 6.0, 0.8, 378_574);
+        assert_region_is_safe(&scene.obstacles, scene.position, scene.reference, 378_574);
+    }
+}
