@@ -189,7 +189,7 @@ pub fn run(args: &ZenohRunArgs) -> anyhow::Result<()> {
             .block_on(async {
                 tokio::select! {
                     r = ctx.run() => r,
-                    () = shutdown_signal() => Err(anyhow!("interrupted")),
+                    () = transport::shutdown_signal() => Err(anyhow!("interrupted")),
                 }
             })
             .with_context(|| format!("{}: variant {}", path.display(), v.label()))?;
@@ -363,22 +363,6 @@ fn die_with_parent(cmd: &mut Command) -> &mut Command {
         }
     }
     cmd
-}
-
-/// Resolves on Ctrl-C or SIGTERM.
-async fn shutdown_signal() {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{SignalKind, signal};
-        if let Ok(mut term) = signal(SignalKind::terminate()) {
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-            return;
-        }
-    }
-    let _ = tokio::signal::ctrl_c().await;
 }
 
 fn free_port() -> anyhow::Result<u16> {

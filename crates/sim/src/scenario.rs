@@ -387,6 +387,20 @@ impl Scenario {
     }
 
     /// The regions' parameters of every agent.
+    /// The local planner's parameters for every drone of the scenario.
+    pub fn planner_params(&self) -> planner::PlannerParams {
+        let robot = self.robot;
+        planner::PlannerParams {
+            time_horizon: self.planner.time_horizon,
+            obstacle_time_horizon: self.planner.obstacle_time_horizon,
+            max_speed: robot.max_speed,
+            // The planner avoids spheres: the one around the robot's cylinder.
+            radius: robot.radius.hypot(robot.half_height),
+            neighbour_distance: self.planner.neighbour_distance,
+            time_step: 1.0 / self.planner.rate,
+        }
+    }
+
     pub fn region_params(&self) -> regions::gdofcr::RegionParams {
         let m = &self.method;
         regions::gdofcr::RegionParams {

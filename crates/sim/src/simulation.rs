@@ -31,7 +31,7 @@ use std::time::Instant;
 
 use geom::{ConvexPolytope3, MinNormWorkspace, Vec3};
 use net_emulator::{NodeId, Radio};
-use planner::{Neighbour, Planner, PlannerObstacle, PlannerParams, preferred_velocity_to};
+use planner::{Neighbour, Planner, PlannerObstacle, preferred_velocity_to};
 use protocol::{
     Agent, AgentConfig, AgentId, Event, Input, Output, Reference, SensedObstacle, Target, TeamId,
     Time,
@@ -200,15 +200,7 @@ impl<'a> Simulation<'a> {
             .map_err(|e| SimError::Radio(e.to_string()))?;
         let templates = scenario.template_library()?;
         let robot = scenario.robot;
-        let planner_params = PlannerParams {
-            time_horizon: scenario.planner.time_horizon,
-            obstacle_time_horizon: scenario.planner.obstacle_time_horizon,
-            max_speed: robot.max_speed,
-            // The planner avoids spheres: the one around the robot's cylinder.
-            radius: robot.radius.hypot(robot.half_height),
-            neighbour_distance: scenario.planner.neighbour_distance,
-            time_step: 1.0 / scenario.planner.rate,
-        };
+        let planner_params = scenario.planner_params();
 
         let mut agents: Vec<_> = scenario.agents.iter().collect();
         agents.sort_by_key(|a| a.id);

@@ -21,3 +21,23 @@ pub mod session;
 pub use driver::{ClockSource, Driver, DriverConfig, DriverError, DriverStats, RadioMode};
 pub use scenario::{AgentSetup, SetupError, agent_setup};
 pub use session::{SessionError, SessionOverrides};
+
+/// Resolves on Ctrl-C (SIGINT) or SIGTERM: how every peer binary and `swarm run --zenoh`
+/// learn that they should close their Zenoh session and stop.
+pub async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => tracing::info!("SIGINT"),
+                    _ = term.recv() => tracing::info!("SIGTERM"),
+                }
+                return;
+            }
+            Err(e) => tracing::warn!(error = %e, "cannot watch SIGTERM; only SIGINT stops"),
+        }
+    }
+    let _ = tokio::signal::ctrl_c().await;
+}

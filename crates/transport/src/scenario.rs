@@ -58,16 +58,7 @@ pub fn agent_setup(
     let mut members = team.members.clone();
     members.sort_unstable();
     let config = sim::agent_config(scenario, v, id, members, scenario.template_library()?);
-    let robot = scenario.robot;
-    let planner = PlannerParams {
-        time_horizon: scenario.planner.time_horizon,
-        obstacle_time_horizon: scenario.planner.obstacle_time_horizon,
-        max_speed: robot.max_speed,
-        // The planner avoids spheres: the one around the robot's cylinder (as in sim).
-        radius: robot.radius.hypot(robot.half_height),
-        neighbour_distance: scenario.planner.neighbour_distance,
-        time_step: 1.0 / scenario.planner.rate,
-    };
+    let planner = scenario.planner_params();
     Ok(AgentSetup {
         config,
         reference: team.reference.clone(),

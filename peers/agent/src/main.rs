@@ -104,7 +104,7 @@ async fn main() -> Result<()> {
     let session = transport::session::open(&args.zenoh_config, &overrides).await?;
     info!(agent = args.id, scenario = %scenario.name, zid = %session.zid(), "session open");
 
-    let stats = driver.run(&session, shutdown_signal()).await;
+    let stats = driver.run(&session, transport::shutdown_signal()).await;
     session
         .close()
         .await
@@ -119,29 +119,4 @@ async fn main() -> Result<()> {
         "stopped"
     );
     Ok(())
-}
-
-/// Completes on SIGINT or SIGTERM.
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
-    #[cfg(unix)]
-    {
-        let mut term =
-            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(s) => s,
-                Err(e) => {
-                    tracing::warn!(error = %e, "cannot watch SIGTERM; only SIGINT stops");
-                    let _ = ctrl_c.await;
-                    return;
-                }
-            };
-        tokio::select! {
-            _ = ctrl_c => info!("SIGINT"),
-            _ = term.recv() => info!("SIGTERM"),
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = ctrl_c.await;
-    }
 }

@@ -62,7 +62,7 @@ async fn main() -> anyhow::Result<()> {
         connect: cli.connect.clone(),
     };
     let session = transport::session::open(&cli.zenoh_config, &overrides).await?;
-    let report = relay.run(&session, shutdown_signal()).await?;
+    let report = relay.run(&session, transport::shutdown_signal()).await?;
     session
         .close()
         .await
@@ -70,27 +70,4 @@ async fn main() -> anyhow::Result<()> {
     let json = serde_json::to_string_pretty(&report)?;
     eprintln!("{json}");
     Ok(())
-}
-
-/// Resolves on Ctrl-C or SIGTERM.
-async fn shutdown_signal() {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{SignalKind, signal};
-        match signal(SignalKind::terminate()) {
-            Ok(mut term) => {
-                tokio::select! {
-                    _ = tokio::signal::ctrl_c() => {}
-                    _ = term.recv() => {}
-                }
-            }
-            Err(_) => {
-                let _ = tokio::signal::ctrl_c().await;
-            }
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = tokio::signal::ctrl_c().await;
-    }
 }

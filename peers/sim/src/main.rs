@@ -82,7 +82,7 @@ async fn main() -> anyhow::Result<()> {
         connect: cli.connect.clone(),
     };
     let session = transport::session::open(&cli.zenoh_config, &overrides).await?;
-    let shutdown = shutdown_signal();
+    let shutdown = transport::shutdown_signal();
     tokio::pin!(shutdown);
     if let Some(n) = cli.wait_agents {
         let alive_all = world.keys().alive_all();
@@ -148,27 +148,4 @@ async fn wait_for_agents(
         .map_err(|_| anyhow::anyhow!("fewer than {n} agents alive after {timeout} s"))??;
     tracing::info!(agents = n, "every agent alive: starting the clock");
     Ok(())
-}
-
-/// Resolves on Ctrl-C or SIGTERM.
-async fn shutdown_signal() {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{SignalKind, signal};
-        match signal(SignalKind::terminate()) {
-            Ok(mut term) => {
-                tokio::select! {
-                    _ = tokio::signal::ctrl_c() => {}
-                    _ = term.recv() => {}
-                }
-            }
-            Err(_) => {
-                let _ = tokio::signal::ctrl_c().await;
-            }
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = tokio::signal::ctrl_c().await;
-    }
 }
