@@ -13,9 +13,11 @@
 //!
 //! The time base is the simulator's clock: between two `world/clock` samples it is
 //! extrapolated at the clock's scale from the wall time of the last one. Before the first
-//! clock sample it is the wall time since the relay started. It never goes backwards: a
-//! clock behind the relay's time holds it until the clock catches up (start the world
-//! first and this does not happen).
+//! clock sample it stands at zero: nothing is delivered and no fault of the timeline
+//! applies until the world runs (the world holds its clock until every agent is alive,
+//! and a provisional wall-clock time would hold every early broadcast back by that
+//! wait). It never goes backwards: a clock behind the relay's time holds it until the
+//! clock catches up.
 //!
 //! # What is dropped
 //!

@@ -112,43 +112,33 @@ pub fn fault_of(command: &FaultCommand) -> Result<Fault, FaultRejected> {
 }
 
 /// The relay's time base (crate documentation, "Time").
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 struct TimeBase {
-    start: Instant,
-    /// The last clock sample: its time, its wall time of arrival, its scale.
+    /// The last clock sample: its time, its wall time of arrival, its scale; none before
+    /// the first, and then the time stands at zero.
     anchor: Option<(f64, Instant, f64)>,
     /// The latest time handed out.
     last: f64,
 }
 
 impl TimeBase {
-    fn new(start: Instant) -> Self {
-        Self {
-            start,
-            anchor: None,
-            last: 0.0,
-        }
-    }
-
-    fn anchor(&self) -> (f64, Instant, f64) {
-        self.anchor.unwrap_or((0.0, self.start, 1.0))
-    }
-
     /// The time at wall time `at`, never before the latest one handed out.
     fn now(&mut self, at: Instant) -> f64 {
-        let (t0, w0, scale) = self.anchor();
-        let t = t0 + at.saturating_duration_since(w0).as_secs_f64() * scale;
-        if t > self.last {
-            self.last = t;
+        if let Some((t0, w0, scale)) = self.anchor {
+            let t = t0 + at.saturating_duration_since(w0).as_secs_f64() * scale;
+            if t > self.last {
+                self.last = t;
+            }
         }
         self.last
     }
 
-    /// The wall time at which the time reaches `t` (now if it has).
-    fn wall_at(&self, t: f64) -> Instant {
-        let (t0, w0, scale) = self.anchor();
+    /// The wall time at which the time reaches `t` (now if it has); none while the clock
+    /// has not started.
+    fn wall_at(&self, t: f64) -> Option<Instant> {
+        let (t0, w0, scale) = self.anchor?;
         let ahead = ((t - t0) / scale).clamp(0.0, 3600.0);
-        w0 + Duration::from_secs_f64(ahead)
+        Some(w0 + Duration::from_secs_f64(ahead))
     }
 }
 
@@ -173,7 +163,7 @@ impl Relay {
             keys: Keys::new(config.swarm_id),
             swarm_id: config.swarm_id,
             radio,
-            time: TimeBase::new(Instant::now()),
+            time: TimeBase::default(),
             positions: BTreeMap::new(),
             counters: RelayCounters::default(),
             scratch: Vec::new(),
@@ -300,7 +290,7 @@ impl Relay {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
         };
-        next.map(|t| self.time.wall_at(t))
+        next.and_then(|t| self.time.wall_at(t))
     }
 
     pub fn counters(&self) -> RelayCounters {
@@ -472,17 +462,19 @@ mod tests {
     #[test]
     fn the_time_base_follows_the_clock_and_never_goes_back() {
         let start = Instant::now();
-        let mut tb = TimeBase::new(start);
-        let t1 = tb.now(start + Duration::from_millis(500));
+        let mut tb = TimeBase::default();
+        // Before the first clock sample the time stands still and nothing is due.
+        assert_eq!(tb.now(start + Duration::from_millis(500)), 0.0);
+        assert_eq!(tb.wall_at(0.002), None);
+        tb.anchor = Some((0.0, start + Duration::from_millis(500), 1.0));
+        let t1 = tb.now(start + Duration::from_millis(1000));
         assert!((t1 - 0.5).abs() < 1e-9);
         // A clock behind holds the time; one ahead moves it forward at its scale.
-        tb.now(start + Duration::from_millis(600));
-        tb.anchor = Some((0.1, start + Duration::from_millis(600), 1.0));
-        assert!(tb.now(start + Duration::from_millis(700)) >= 0.6);
+        tb.anchor = Some((0.1, start + Duration::from_millis(1000), 1.0));
+        assert!(tb.now(start + Duration::from_millis(1100)) >= 0.5);
         tb.anchor = Some((10.0, start + Duration::from_secs(1), 2.0));
         let t = tb.now(start + Duration::from_millis(1500));
         assert!((t - 11.0).abs() < 1e-9);
-        let wall = tb.wall_at(12.0);
-        assert_eq!(wall, start + Duration::from_secs(2));
+        assert_eq!(tb.wall_at(12.0), Some(start + Duration::from_secs(2)));
     }
 }
