@@ -146,6 +146,12 @@ pub struct AgentStats {
     pub reconciliations: u64,
     pub fallbacks: u64,
     pub infeasible: u64,
+    /// Rounds run before their deadline because every team neighbour's message of the
+    /// round before was in (module doc of `clock`).
+    pub early_rounds: u64,
+    /// Shared-clock seconds from the start of the last decided epoch to its decision:
+    /// the latency of one iteration (three floods and the computations).
+    pub last_decision_delay: Option<f64>,
 }
 
 /// What the agent knows of the current epoch's floods, for tests and telemetry.
@@ -179,6 +185,8 @@ struct Observation {
 struct Heard {
     /// Our global round when it arrived.
     round: u64,
+    /// The latest slot the neighbour has broadcast in (its envelope's epoch and round).
+    slot: Slot,
     team: TeamId,
     known_summaries: Vec<(TeamId, u64)>,
 }
@@ -223,6 +231,11 @@ pub struct Agent {
     pending: Option<Pending>,
     observation: Option<Observation>,
     cursor: Option<Slot>,
+    /// The epoch the agent started in: its rounds keep to their deadlines, since who
+    /// the neighbours are is learnt in it.
+    first_epoch: u64,
+    /// The latest time handed in (for the decision delay).
+    last_now: Time,
     work: Option<EpochWork>,
     emitted: Option<(TeamId, Vec<AgentId>)>,
     my_neighbours: Vec<AgentId>,
@@ -333,6 +346,8 @@ impl Agent {
             pending: None,
             observation: None,
             cursor: None,
+            first_epoch: 0,
+            last_now: 0.0,
             work: None,
             emitted: None,
             my_neighbours: Vec::new(),
@@ -402,6 +417,11 @@ impl Agent {
     }
 
     pub fn handle(&mut self, input: Input<'_>) {
+        self.handle_input(input);
+        self.run_early_rounds();
+    }
+
+    fn handle_input(&mut self, input: Input<'_>) {
         match input {
             Input::Tick { now } => self.advance(now),
             Input::Observation {
@@ -484,12 +504,14 @@ impl Agent {
             tracing::warn!(agent = self.config.id, now, "time out of range ignored");
             return;
         }
+        self.last_now = self.last_now.max(now);
         if self.cursor.is_none() {
             let s = self.schedule.slot_at(now);
             for &m in &self.team.members {
                 self.claims.insert(s.epoch, m, self.team.id);
             }
             self.cursor = Some(s);
+            self.first_epoch = s.epoch;
         }
         while let Some(cursor) = self.cursor {
             if !self.schedule.reached(cursor, now) {
@@ -498,6 +520,52 @@ impl Agent {
             let latest = self.schedule.slot_at(now).max(cursor);
             self.run_slot(latest);
             self.cursor = Some(self.schedule.next(latest));
+        }
+    }
+
+    /// Runs the flooding rounds of the current epoch whose predecessor every team
+    /// neighbour has already broadcast, ahead of their deadlines (module doc of
+    /// `clock`): a flood then takes `d` hops of the radio, not `d` round durations.
+    /// Round 0 starts with the epoch on the clock, and the rounds after the decision
+    /// (claims, merge handshake) keep to theirs.
+    fn run_early_rounds(&mut self) {
+        while let (Some(cursor), Some(work)) = (self.cursor, self.work.as_ref()) {
+            let decision = work.phases.unwrap_or(Phases { d: 1 }).decision();
+            // A merge to commit or abort at this decision keeps the handshake's rounds
+            // of Alg. 6 on the clock: the offers get the time before the decision
+            // that the module doc of `merge` counts on.
+            let commits = self
+                .pending
+                .as_ref()
+                .is_some_and(|p| p.effective == cursor.epoch + 1);
+            if cursor.epoch != work.epoch
+                || cursor.epoch == self.first_epoch
+                || cursor.round == 0
+                || cursor.round > decision
+                || commits
+            {
+                return;
+            }
+            let before = Slot {
+                epoch: cursor.epoch,
+                round: cursor.round - 1,
+            };
+            let g = self.global_round_now();
+            let timeout = self.neighbour_timeout();
+            // Members, not the team id they announce: right after a split or merge the
+            // neighbours' last messages still name the old team.
+            let members = &self.team.members;
+            let waiting = self.heard.iter().any(|(a, h)| {
+                members.binary_search(a).is_ok()
+                    && g.saturating_sub(h.round) <= timeout
+                    && h.slot < before
+            });
+            if waiting {
+                return;
+            }
+            self.stats.early_rounds += 1;
+            self.run_slot(cursor);
+            self.cursor = Some(self.schedule.next(cursor));
         }
     }
 
@@ -924,6 +992,7 @@ impl Agent {
         let claim = self.next.as_ref().map_or(self.team.id, |n| n.team.id);
         self.make_claim(k + 1, claim);
         self.stats.iterations += 1;
+        self.stats.last_decision_delay = Some(self.last_now - self.schedule.epoch_start(k));
     }
 
     /// Alg. 3 with (4-16), (4-17) and the graph partition; else Alg. 8 and the proposal.
@@ -1147,10 +1216,16 @@ impl Agent {
             summary,
             offers,
         } = body;
+        let slot = Slot {
+            epoch,
+            round: u32::from(round),
+        };
+        let latest = self.heard.get(&sender).map_or(slot, |h| h.slot.max(slot));
         self.heard.insert(
             sender,
             Heard {
                 round: g,
+                slot: latest,
                 team,
                 known_summaries: announce.known_summaries,
             },

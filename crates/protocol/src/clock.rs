@@ -16,7 +16,19 @@
 //! | `3d .. R`       | claims for `k + 1`, merge handshake | —                                |
 //!
 //! Everything keeps flooding in every round (anti-entropy), so information that misses
-//! its phase is late, not lost; a round never waits for a message.
+//! its phase is late, not lost; a round never waits for a message beyond its deadline.
+//!
+//! A round may also end before its deadline: rounds `1 ..= 3d` run as soon as every
+//! neighbour of the own team (heard within the neighbour timeout) has broadcast the
+//! round before (an alpha-synchronizer: a round-`r` message holds everything its sender
+//! had from its neighbours' rounds `< r`, so `d` such rounds still flood `d` hops).
+//! A flood then takes `d` radio hops instead of `d` round durations, and an iteration's
+//! decision comes three floods and the computations after the epoch start, not `3d`
+//! round durations. A lost message or a silent neighbour only falls back on the
+//! deadline. Round 0 starts with the epoch and the rounds after the decision keep to
+//! their deadlines, so the messages per epoch stay `R`; so do all rounds of the first
+//! epoch an agent runs, in which it learns who its neighbours are, and of an epoch
+//! whose decision commits or aborts a merge (the handshake's offers need the time).
 
 /// A point in the schedule: epoch and round.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]

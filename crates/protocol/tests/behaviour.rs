@@ -358,3 +358,61 @@ fn square_team_splits_around_the_box_and_merges_again_behind_it() {
         }
     }
 }
+
+#[test]
+fn floods_run_at_the_speed_of_the_radio_and_fall_back_on_deadlines() {
+    // A chain of four (d_G = 3) without slack rounds, 5 ms per hop: from the second
+    // epoch on, the three floods of an iteration take 3 d_G hops, not 3 d_G rounds of
+    // 50 ms. Agent 4 crashes at 3.5 s: in the next epoch agent 3 still counts it as a
+    // neighbour and waits for its rounds until their deadlines; once it is forgotten
+    // (one epoch later), the floods of the team of three are fast again.
+    let team = [1, 2, 3, 4];
+    let pos: Vec<_> = (1..=4)
+        .map(|i| (i, [2.0, 2.5 * i as f64, 6.0], &team[..]))
+        .collect();
+    let mut radio = Radio::ideal(3.0);
+    radio.crashes.push((4, 3.5));
+    let mut w = world(&pos, &fixed(14.0, 6.0, 6.0), radio, 7, |c| {
+        c.tuning.extra_rounds = 0;
+    });
+    let delays = |w: &World| -> Vec<f64> {
+        w.nodes
+            .iter()
+            .filter(|n| n.alive)
+            .map(|n| n.agent.stats().last_decision_delay.expect("decided"))
+            .collect()
+    };
+    // Epoch 0 keeps to the deadlines: its phases are the longest (5 rounds each), since
+    // the neighbour lists are not known yet.
+    w.run_until(0.99, |_| {});
+    for d in delays(&w) {
+        assert!((d - 0.75).abs() < 1e-6, "first epoch on the clock: {d}");
+    }
+    w.run_until(2.99, |_| {});
+    let hop = 0.005;
+    for n in &w.nodes {
+        assert_eq!(n.agent.knowledge().phase_rounds, 3);
+        let d = n.agent.stats().last_decision_delay.unwrap();
+        // Nine rounds, each one hop once the slowest neighbour's message is in.
+        assert!(
+            d >= 9.0 * hop - 1e-9 && d <= 9.0 * hop + 1e-6,
+            "agent {}: decision {d} s after the epoch start",
+            n.id
+        );
+        assert!(n.agent.stats().early_rounds >= 2 * 9);
+    }
+    // Nothing was lost or late, so nothing needed resending.
+    assert!(w.nodes.iter().all(|n| n.agent.stats().items_resent == 0));
+    // The epoch after the crash: agent 3 waits for the dead neighbour's rounds.
+    w.run_until(4.99, |_| {});
+    let d3 = w.node(3).agent.stats().last_decision_delay.unwrap();
+    assert!(d3 >= 0.1, "agent 3 decided {d3} s into the epoch");
+    // Later the team of three floods at radio speed again (its d_G is 2).
+    w.run_until(6.99, |_| {});
+    w.check_views_agree().unwrap();
+    for n in w.nodes.iter().filter(|n| n.alive) {
+        assert_eq!(n.agent.team().1, &[1, 2, 3]);
+        let d = n.agent.stats().last_decision_delay.unwrap();
+        assert!(d <= 6.0 * hop + 1e-6, "agent {}: {d} s", n.id);
+    }
+}
