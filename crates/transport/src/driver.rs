@@ -325,6 +325,17 @@ impl ClockState {
     }
 }
 
+/// Shared-clock seconds a planner step waits for the own pose of its instant.
+const POSE_WAIT: f64 = 0.05;
+/// Clock times this close count as equal (float noise of `k * period`).
+const TIME_TOL: f64 = 1e-9;
+
+/// The first multiple of `period` at or after `t`.
+fn next_multiple(t: f64, period: f64) -> f64 {
+    let k = (t / period - TIME_TOL).ceil();
+    k * period
+}
+
 /// A neighbour's pose as last received.
 #[derive(Debug, Clone, Copy)]
 struct Known {
@@ -412,8 +423,19 @@ impl State {
         let Some(now) = self.clock.now() else {
             return IDLE;
         };
-        let wake = self.wakes.first().map(|&b| f64::from_bits(b));
-        let deadline = match (wake, self.next_plan) {
+        // A planner step past due is waiting for its pose (see `on_time`): until then
+        // it holds the wake-ups at or after it.
+        let waiting = self.next_plan.filter(|&at| at <= now);
+        let plan = self.next_plan.map(|at| match waiting {
+            Some(_) => at + POSE_WAIT,
+            None => at,
+        });
+        let wake = self
+            .wakes
+            .first()
+            .map(|&b| f64::from_bits(b))
+            .filter(|&w| waiting.is_none_or(|at| w < at - TIME_TOL));
+        let deadline = match (wake, plan) {
             (Some(a), Some(b)) => a.min(b),
             (a, b) => match a.or(b) {
                 Some(d) => d,
@@ -528,7 +550,14 @@ impl State {
         self.handle(now, Input::Reference(&update.reference)).await;
     }
 
-    /// Ticks the agent for passed wake-ups and runs the planner step when it is due.
+    /// Runs the planner step when it is due, then ticks the agent for passed wake-ups.
+    ///
+    /// Planner steps fall on multiples of the planner period of the shared clock, so
+    /// that every agent observes at the same instants, the epoch starts among them, as
+    /// in the embedded simulator. On the world's clock a step waits for the own pose of
+    /// its instant (at most [`POSE_WAIT`] of the clock), and wake-ups at or after it
+    /// wait for the step: an iteration starts from the observation of its own instant,
+    /// not from one a planner period old.
     async fn on_time(&mut self) {
         let Some(now) = self.clock.now() else {
             return;
@@ -536,14 +565,33 @@ impl State {
         let period = 1.0 / self.config.planner_rate;
         if !self.started {
             self.started = true;
-            self.next_plan = Some(now);
+            self.next_plan = Some(next_multiple(now, period));
             debug!(now, "clock known: starting");
             self.stats.ticks += 1;
             self.handle(now, Input::Tick { now }).await;
         }
+        let mut hold = f64::INFINITY;
+        if let Some(at) = self.next_plan
+            && at <= now
+        {
+            let pose_in = self.own_pose.is_some_and(|p| p.time >= at - TIME_TOL);
+            let waited = self.config.clock == ClockSource::System || now >= at + POSE_WAIT;
+            if pose_in || waited {
+                let next = at + period;
+                self.next_plan = Some(if next <= now {
+                    next_multiple(now, period)
+                } else {
+                    next
+                });
+                self.plan_step(now).await;
+            } else {
+                hold = at;
+            }
+        }
         let mut due = false;
         while let Some(&b) = self.wakes.first() {
-            if f64::from_bits(b) > now {
+            let at = f64::from_bits(b);
+            if at > now || at >= hold - TIME_TOL {
                 break;
             }
             self.wakes.pop_first();
@@ -552,13 +600,6 @@ impl State {
         if due {
             self.stats.ticks += 1;
             self.handle(now, Input::Tick { now }).await;
-        }
-        if let Some(at) = self.next_plan
-            && at <= now
-        {
-            let next = at + period;
-            self.next_plan = Some(if next <= now { now + period } else { next });
-            self.plan_step(now).await;
         }
     }
 
@@ -657,6 +698,7 @@ impl State {
             in_region: self.target.as_ref().is_some_and(|t| t.in_region),
             events: std::mem::take(&mut self.events),
             compute_us: self.last_compute_us,
+            decision_delay: agent_stats.last_decision_delay,
             messages_sent: agent_stats.messages_sent,
             bytes_sent: agent_stats.bytes_sent,
             iterations: agent_stats.iterations,
@@ -733,5 +775,20 @@ impl State {
         // A poisoned lock only means a reader panicked; the counters are still valid.
         let mut shared = self.shared.lock().unwrap_or_else(|e| e.into_inner());
         shared.clone_from(&self.stats);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn planner_steps_fall_on_multiples_of_the_period() {
+        assert_eq!(next_multiple(0.0, 0.2), 0.0);
+        assert!((next_multiple(0.01, 0.2) - 0.2).abs() < 1e-12);
+        assert!((next_multiple(3.19, 0.2) - 3.2).abs() < 1e-12);
+        // k * period with float noise just above the multiple is that multiple.
+        let t = 7.0 * 0.2 + 1e-12;
+        assert!((next_multiple(t, 0.2) - 1.4).abs() < 1e-9);
     }
 }

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize, de::DeserializeOwned};
 use thiserror::Error;
 
 /// Version of every message in this module.
-pub const FORMAT_VERSION: u8 = 1;
+pub const FORMAT_VERSION: u8 = 2;
 /// No message of this module is larger.
 pub const MAX_MESSAGE_BYTES: usize = 256 * 1024;
 
@@ -61,6 +61,9 @@ pub struct Telemetry {
     pub events: Vec<protocol::Event>,
     /// Compute time of the agent's last iteration (µs).
     pub compute_us: f64,
+    /// Shared-clock seconds from the start of the last decided epoch to its decision
+    /// (the latency of one iteration: three floods and the computations).
+    pub decision_delay: Option<f64>,
     pub messages_sent: u64,
     pub bytes_sent: u64,
     /// Iterations the agent has run.
