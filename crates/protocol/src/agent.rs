@@ -614,7 +614,20 @@ impl Agent {
                         let into = self.team.id;
                         self.event(Event::Merged { from, into });
                     }
-                    Change::Reconcile => self.stats.reconciliations += 1,
+                    Change::Reconcile => {
+                        self.stats.reconciliations += 1;
+                        let lost: Vec<AgentId> = old
+                            .members
+                            .iter()
+                            .copied()
+                            .filter(|a| !self.team.contains(*a))
+                            .collect();
+                        self.event(Event::Separated {
+                            from: old.id,
+                            into: self.team.id,
+                            lost,
+                        });
+                    }
                 }
                 tracing::debug!(from = old.id.0, to = self.team.id.0, "team changed");
             } else {

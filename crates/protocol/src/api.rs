@@ -139,6 +139,14 @@ pub enum Event {
     },
     /// A message was dropped: undecodable, wrong swarm, wrong version, stale, oversized.
     Dropped { reason: DropReason },
+    /// The team went on as the members that confirmed it, without `lost` (members that
+    /// crashed or are out of reach, as after a radio partition: a split by
+    /// connectivity, not by the intersection graph); `into` is named from the rest.
+    Separated {
+        from: TeamId,
+        into: TeamId,
+        lost: Vec<AgentId>,
+    },
 }
 
 /// Why a received message was dropped; every drop is counted by reason.

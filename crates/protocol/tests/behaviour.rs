@@ -187,6 +187,23 @@ fn team_whose_radio_graph_is_cut_continues_as_two_teams() {
         "{teams:?}"
     );
     w.check_views_agree().unwrap();
+    // Every agent reported its separations (the far member can drop out an iteration
+    // before the near one), from the team it was in, and together they name the half
+    // it lost.
+    for n in &w.nodes {
+        let mut lost_all = BTreeSet::new();
+        for s in w.events(|e| matches!(e, Event::Separated { .. })) {
+            let Event::Separated { from, lost, .. } = &s.event else {
+                unreachable!()
+            };
+            if s.agent == n.id {
+                assert_eq!(Some(*from), s.team_before, "{s:?}");
+                lost_all.extend(lost.iter().copied());
+            }
+        }
+        let other_half = if n.id <= 2 { [3, 4] } else { [1, 2] };
+        assert_eq!(lost_all, BTreeSet::from(other_half), "agent {}", n.id);
+    }
     // Both halves keep flying: fresh targets of the last iteration, for their own team.
     for n in &w.nodes {
         let t = n.target.as_ref().unwrap();
