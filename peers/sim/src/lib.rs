@@ -17,8 +17,10 @@
 //!
 //! The step counter drives time, not the wall clock: a late step is caught up (several
 //! steps in a row), so simulated time stays `k dt` and the motion is the same however the
-//! host is loaded; only the arrival of setpoints depends on it. Malformed setpoints (and
-//! setpoints for unknown drones) are counted and dropped.
+//! host is loaded; only the arrival of setpoints depends on it. How late every step was
+//! against its wall schedule is recorded ([`Lateness`]): the world keeps real time when
+//! the 99th percentile stays below one motion step. Malformed setpoints (and setpoints
+//! for unknown drones) are counted and dropped.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::future::Future;
@@ -29,11 +31,12 @@ use protocol::AgentId;
 use serde::Serialize;
 use sim::Scenario;
 use sim::collision::{CollisionWorkspace, robots_collide};
-use sim::metrics::Collisions;
+use sim::metrics::{Collisions, Percentiles};
 use sim::motion::{DroneModel, PointMass};
 use sim::world::World;
 use thiserror::Error;
 use tracing::{debug, info, warn};
+use transport::cpu::{self, CpuTimes};
 use transport::keys::Keys;
 use transport::messages::{self, Clock, Pose, Sensed, Setpoint};
 use zenoh::Session;
@@ -97,7 +100,47 @@ pub struct Record {
     pub collisions: Collisions,
     pub setpoints: u64,
     pub malformed_setpoints: u64,
+    /// How late the steps of [`WorldPeer::run`] were against their wall schedule.
+    pub lateness: Lateness,
+    /// CPU time of this process when the clock started (none before [`WorldPeer::run`]).
+    pub cpu_at_clock_start: Option<CpuTimes>,
+    /// CPU time of this process when the record was made.
+    pub cpu: Option<CpuTimes>,
     pub samples: Vec<Sample>,
+}
+
+/// How late the motion steps were against their wall schedule: step `k` is due `k`
+/// periods (`dt / time_scale` of wall time) after the clock started, and its lateness is
+/// the wall time from then to when it started.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Lateness {
+    /// One motion step in wall time (ms).
+    pub step_ms: f64,
+    /// Steps measured.
+    pub steps: u64,
+    pub median_ms: Option<f64>,
+    pub p99_ms: Option<f64>,
+    pub max_ms: Option<f64>,
+    /// Steps more than one motion step late.
+    pub late_steps: u64,
+    /// Whether the world kept real time: the 99th percentile below one motion step.
+    pub real_time: bool,
+}
+
+impl Lateness {
+    /// The statistics of the lateness of each step (ms), one motion step being `step_ms`.
+    pub fn of(lateness_ms: &[f64], step_ms: f64) -> Self {
+        let p = Percentiles::of(lateness_ms);
+        Self {
+            step_ms,
+            steps: lateness_ms.len() as u64,
+            median_ms: p.median,
+            p99_ms: p.p99,
+            max_ms: lateness_ms.iter().copied().reduce(f64::max),
+            late_steps: lateness_ms.iter().filter(|&&l| l > step_ms).count() as u64,
+            real_time: p.p99.is_some_and(|p99| p99 < step_ms),
+        }
+    }
 }
 
 struct Drone {
@@ -131,6 +174,9 @@ pub struct WorldPeer {
     samples: Vec<Sample>,
     /// Steps done so far: the time is `step * dt`.
     step: u64,
+    /// Lateness of each step of [`WorldPeer::run`] (ms).
+    lateness_ms: Vec<f64>,
+    cpu_at_clock_start: Option<CpuTimes>,
 }
 
 fn steps_per_period(rate: f64, dt: f64) -> u64 {
@@ -195,6 +241,8 @@ impl WorldPeer {
             malformed: 0,
             samples: Vec::new(),
             step: 0,
+            lateness_ms: Vec::new(),
+            cpu_at_clock_start: None,
             scenario,
             config,
         })
@@ -304,6 +352,11 @@ impl WorldPeer {
         }
     }
 
+    /// One motion step in wall time.
+    fn period(&self) -> Duration {
+        Duration::from_secs_f64(self.dt / self.config.time_scale)
+    }
+
     /// Whether the run has reached its duration.
     pub fn done(&self) -> bool {
         self.step >= self.steps
@@ -329,6 +382,9 @@ impl WorldPeer {
             collisions: self.collisions,
             setpoints: self.setpoints,
             malformed_setpoints: self.malformed,
+            lateness: Lateness::of(&self.lateness_ms, self.period().as_secs_f64() * 1e3),
+            cpu_at_clock_start: self.cpu_at_clock_start,
+            cpu: cpu::own(),
             samples: self.samples.clone(),
         }
     }
@@ -377,9 +433,10 @@ impl WorldPeer {
             time_scale = self.config.time_scale,
             "world running"
         );
-        let period = Duration::from_secs_f64(self.dt / self.config.time_scale);
-        let mut ticks = tokio::time::interval(period);
+        let mut ticks = tokio::time::interval(self.period());
         ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+        self.lateness_ms.reserve(self.steps as usize + 1);
+        self.cpu_at_clock_start = cpu::own();
         self.sample();
         tokio::pin!(shutdown);
         loop {
@@ -391,7 +448,9 @@ impl WorldPeer {
                 Ok(sample) = setpoints.recv_async() => {
                     self.on_setpoint(sample.key_expr().as_str(), &sample.payload().to_bytes());
                 }
-                _ = ticks.tick() => {
+                due = ticks.tick() => {
+                    let late = tokio::time::Instant::now().saturating_duration_since(due);
+                    self.lateness_ms.push(late.as_secs_f64() * 1e3);
                     self.publish(&clock, &poses, &sensed).await;
                     if self.done() {
                         info!(t = self.time(), "world reached its duration");
@@ -440,5 +499,39 @@ impl WorldPeer {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lateness_counts_steps_later_than_one_motion_step() {
+        // 100 steps: 97 on time-ish, three late by more than a 10 ms step.
+        let mut l: Vec<f64> = (0..97).map(|k| 0.01 * f64::from(k % 10)).collect();
+        l.extend([12.0, 35.0, 10.0]);
+        let s = Lateness::of(&l, 10.0);
+        assert_eq!(s.steps, 100);
+        assert_eq!(s.step_ms, 10.0);
+        assert_eq!(s.median_ms, Some(0.04));
+        assert_eq!(s.p99_ms, Some(12.0));
+        assert_eq!(s.max_ms, Some(35.0));
+        // Exactly one step late is not more than one step late.
+        assert_eq!(s.late_steps, 2);
+        assert!(!s.real_time);
+        let s = Lateness::of(&l[..97], 10.0);
+        assert_eq!((s.late_steps, s.max_ms), (0, Some(0.09)));
+        assert!(s.real_time);
+    }
+
+    #[test]
+    fn no_steps_no_lateness_and_no_claim_of_real_time() {
+        let s = Lateness::of(&[], 10.0);
+        assert_eq!(
+            (s.steps, s.median_ms, s.p99_ms, s.max_ms),
+            (0, None, None, None)
+        );
+        assert!(!s.real_time);
     }
 }
