@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Parser;
+use net_emulator::Latency;
 use net_emulator_peer::{Relay, RelayConfig};
 use transport::SessionOverrides;
 
@@ -36,6 +37,10 @@ struct Cli {
     /// Swarm id of the keys instead of the scenario's.
     #[arg(long)]
     swarm_id: Option<u32>,
+    /// A fixed latency of every frame (s) instead of the scenario's `radio.latency`, e.g.
+    /// 0 to measure the relay's own delay.
+    #[arg(long, allow_negative_numbers = true)]
+    radio_latency: Option<f64>,
 }
 
 #[tokio::main(flavor = "multi_thread")]
@@ -51,9 +56,17 @@ async fn main() -> anyhow::Result<()> {
         "variant {} does not exist: the scenario has {variants}",
         cli.variant
     );
+    let mut radio = scenario.radio.clone();
+    if let Some(s) = cli.radio_latency {
+        anyhow::ensure!(
+            s.is_finite() && s >= 0.0,
+            "--radio-latency {s} must be a finite number of seconds, at least 0"
+        );
+        radio.latency = Latency::Fixed { s };
+    }
     let relay = Relay::new(RelayConfig {
         swarm_id: cli.swarm_id.unwrap_or(scenario.swarm_id),
-        radio: scenario.radio.clone(),
+        radio,
         faults: scenario.faults.clone(),
         seed: cli.seed.unwrap_or(scenario.seed),
     })?;
