@@ -62,6 +62,10 @@ enum Command {
             requires = "zenoh"
         )]
         zenoh_config: PathBuf,
+        /// With --zenoh: a fixed radio latency (s) instead of the scenario's, e.g. 0 to
+        /// measure the overlay's own hop latency.
+        #[arg(long, requires = "zenoh", allow_negative_numbers = true)]
+        radio_latency: Option<f64>,
     },
     /// One live fault for the radio emulator of a running swarm (partition, heal, loss, crash, restart).
     Fault(cmd::fault::FaultArgs),
@@ -88,6 +92,7 @@ fn main() -> ExitCode {
             zenoh: true,
             time_scale,
             zenoh_config,
+            radio_latency,
         } => cmd::zenoh_run::run(&cmd::zenoh_run::ZenohRunArgs {
             scenario,
             report,
@@ -95,6 +100,7 @@ fn main() -> ExitCode {
             seed,
             time_scale,
             zenoh_config,
+            radio_latency,
         }),
         Command::Run {
             scenario,

@@ -268,11 +268,65 @@ fn frontal_case_over_zenoh_reaches_the_reference_without_collision() {
             "{cost}"
         );
     }
+    // CPU time of every process, read from each (the world's from its own record).
+    let cpu = &extra["cpu"];
+    assert_eq!(cpu["unread"], serde_json::json!([]), "{cpu}");
+    let mut names: Vec<String> = (0..4).map(|a| format!("agent-{a}")).collect();
+    names.extend(["world", "emulator", "swarm"].map(String::from));
+    for n in &names {
+        let p = &cpu["processes"][n];
+        assert!(p["cpu_s"].as_f64().is_some_and(|x| x >= 0.0), "{n}: {p}");
+        assert!(p["clock_share"].as_f64().is_some(), "{n}: {p}");
+    }
+    assert_eq!(cpu["kinds"]["agents"]["processes"], 4, "{cpu}");
+    let cores = cpu["clock_cores"].as_f64().unwrap();
+    assert!(
+        cores > 0.0 && cores <= cpu["cores"].as_f64().unwrap(),
+        "{cpu}"
+    );
+    // Lateness of every step of the world (20 s of 10 ms steps).
+    let late = &extra["world_lateness_ms"];
+    assert!(late["steps"].as_u64().unwrap() >= 2000, "{late}");
+    assert_eq!(late["motion_step"], 10.0, "{late}");
+    assert!(late["p99"].as_f64().is_some(), "{late}");
+    assert!(extra["real_time"].is_boolean());
     eprintln!(
-        "frontal over zenoh: {:.1} s wall, radio hop latency {}",
+        "frontal over zenoh: {:.1} s wall, radio hop latency {}, {cores:.2} cores, world lateness {late}",
         wall.as_secs_f64(),
         extra["radio_hop_latency_ms"]
     );
+}
+
+#[test]
+fn a_radio_latency_that_is_no_duration_is_refused_before_anything_starts() {
+    for bad in ["-0.001", "NaN", "inf"] {
+        let out = Command::new(swarm())
+            .current_dir(repo())
+            .args([
+                "run",
+                "--zenoh",
+                SCENARIO,
+                "--only",
+                "6",
+                "--radio-latency",
+                bad,
+            ])
+            .stdin(Stdio::null())
+            .output()
+            .expect("swarm runs");
+        assert!(!out.status.success(), "--radio-latency {bad} accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--radio-latency"), "{bad}: {err}");
+        assert!(err.contains("at least 0"), "{bad}: {err}");
+    }
+    // Only with --zenoh.
+    let out = Command::new(swarm())
+        .current_dir(repo())
+        .args(["run", SCENARIO, "--radio-latency", "0"])
+        .stdin(Stdio::null())
+        .output()
+        .expect("swarm runs");
+    assert!(!out.status.success());
 }
 
 #[test]

@@ -1,5 +1,6 @@
-//! `swarm run --zenoh SCENARIO [--only N] [--report DIR] [--seed N] [--time-scale S]`:
-//! every selected variant as a swarm of processes talking over Zenoh on loopback.
+//! `swarm run --zenoh SCENARIO [--only N] [--report DIR] [--seed N] [--time-scale S]
+//! [--radio-latency S]`: every selected variant as a swarm of processes talking over Zenoh
+//! on loopback.
 //!
 //! Per variant: a free loopback port; the world (`swarm-sim`, listening on it, recording,
 //! holding its clock until every agent is alive), the radio emulator (`net-emulator`) and
@@ -15,7 +16,12 @@
 //! `DIR/metrics.json` holds the same `runs` and `summary` as the embedded mode, plus
 //! `zenoh`: per run the wall time, the relay latency of the radio (from an agent's
 //! `radio/<a>/out` to a receiver's `radio/<b>/in`, as seen by this peer), each agent's
-//! bytes and messages per iteration and drop counters, and the emulator's counters.
+//! bytes and messages per iteration and drop counters, the emulator's counters, how late
+//! the world's steps were against their wall schedule (`world_lateness_ms`; the run kept
+//! real time when the 99th percentile stays below one motion step) and the CPU time of
+//! every process (`cpu`, [`CpuReport`]): read from `/proc/<pid>/stat` of each child when
+//! the world's clock starts and when it has finished, right before the children are
+//! stopped; the world, which exits by itself, reports its own in its record.
 //! `DIR/processes-<variant>.json` (written once everything is started) names the
 //! endpoint and the children's pids, `DIR/logs-<variant>/` their standard error.
 
@@ -32,6 +38,7 @@ use serde::{Deserialize, Serialize};
 use sim::metrics::{Collisions, DistanceAccumulator, Percentiles, RunMetrics};
 use sim::{Scenario, TeamEvents, Variant};
 use transport::SessionOverrides;
+use transport::cpu::{self, CpuTimes};
 use transport::keys::Keys;
 use transport::messages::{self, Telemetry};
 
@@ -43,6 +50,8 @@ pub struct ZenohRunArgs {
     pub seed: Option<u64>,
     pub time_scale: f64,
     pub zenoh_config: PathBuf,
+    /// A fixed radio latency (s) for the emulator instead of the scenario's.
+    pub radio_latency: Option<f64>,
 }
 
 /// Time a child gets between SIGTERM and SIGKILL.
@@ -61,8 +70,17 @@ pub struct ZenohRun {
     pub wall_s: f64,
     /// Wall seconds the world's clock ran.
     pub world_wall_s: f64,
+    /// The fixed radio latency (s) the emulator modelled instead of the scenario's.
+    pub radio_latency_override_s: Option<f64>,
     /// Relay latency of the radio (ms of wall time): `radio/<a>/out` to `radio/<b>/in`.
     pub radio_hop_latency_ms: LatencyStats,
+    /// How late the world's steps were against their wall schedule.
+    pub world_lateness_ms: WorldLateness,
+    /// Whether the world kept real time: its 99th percentile of lateness below one
+    /// motion step.
+    pub real_time: bool,
+    /// CPU time of every process of the run.
+    pub cpu: CpuReport,
     /// Per agent id, over all its incarnations.
     pub agents: BTreeMap<AgentId, AgentCost>,
     pub telemetry_received: u64,
@@ -81,6 +99,128 @@ pub struct LatencyStats {
     pub p99: Option<f64>,
     pub max: Option<f64>,
     pub samples: u64,
+}
+
+/// The world's lateness against its wall schedule (ms of wall time), from its record.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct WorldLateness {
+    pub median: Option<f64>,
+    pub p99: Option<f64>,
+    pub max: Option<f64>,
+    /// One motion step in wall time.
+    pub motion_step: f64,
+    /// Steps measured.
+    pub steps: u64,
+    /// Steps more than one motion step late.
+    pub late_steps: u64,
+}
+
+/// CPU time of the processes of one run (`zenoh[i].cpu`): lifetime seconds of each
+/// process and their share of the run's wall time (first start to the last reading),
+/// and the seconds used while the world's clock ran and their share of that wall time.
+/// Shares are in cores: 1.0 is one core busy for the whole time.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct CpuReport {
+    /// Cores of this machine.
+    pub cores: usize,
+    /// Wall seconds from the first process started to the last reading.
+    pub wall_s: f64,
+    /// Wall seconds from the world's first clock sample to the last reading.
+    pub clock_wall_s: f64,
+    /// Per process: `world`, `emulator`, `agent-<id>` and `swarm` (this process).
+    pub processes: BTreeMap<String, ProcessCpu>,
+    /// Per kind: `world`, `emulator`, `agents` (all of them), `swarm`.
+    pub kinds: BTreeMap<String, KindCpu>,
+    /// Sums over the processes read.
+    pub total_cpu_s: f64,
+    pub total_cores: f64,
+    pub clock_cpu_s: f64,
+    pub clock_cores: f64,
+    /// Processes whose CPU time could not be read (not in the sums).
+    pub unread: Vec<String>,
+}
+
+/// One process's CPU time.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct ProcessCpu {
+    pub user_s: f64,
+    pub system_s: f64,
+    /// User plus system seconds over its lifetime.
+    pub cpu_s: f64,
+    /// `cpu_s` over the run's wall time.
+    pub share: f64,
+    /// Seconds used while the world's clock ran, and their share of that wall time.
+    pub clock_cpu_s: Option<f64>,
+    pub clock_share: Option<f64>,
+}
+
+/// The processes of one kind together.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct KindCpu {
+    pub processes: usize,
+    pub cpu_s: f64,
+    pub share: f64,
+    pub clock_cpu_s: f64,
+    pub clock_share: f64,
+}
+
+/// The kind of a process of the run by its name: every `agent-<id>` is one of `agents`.
+fn kind_of(name: &str) -> &str {
+    if name.starts_with("agent-") {
+        "agents"
+    } else {
+        name
+    }
+}
+
+/// The CPU report of the processes `names` from their readings at the end of the run
+/// (`end`, lifetime totals) and when the world's clock started (`at_clock`); `wall_s` and
+/// `clock_wall_s` are the wall times the shares are taken of. A process without an end
+/// reading is `unread`; one without a clock-start reading has no clock share.
+pub fn cpu_report(
+    cores: usize,
+    wall_s: f64,
+    clock_wall_s: f64,
+    names: &[String],
+    at_clock: &BTreeMap<String, CpuTimes>,
+    end: &BTreeMap<String, CpuTimes>,
+) -> CpuReport {
+    let ratio = |x: f64, wall: f64| if wall > 0.0 { x / wall } else { 0.0 };
+    let mut r = CpuReport {
+        cores,
+        wall_s,
+        clock_wall_s,
+        ..CpuReport::default()
+    };
+    for name in names {
+        let Some(e) = end.get(name) else {
+            r.unread.push(name.clone());
+            continue;
+        };
+        let clock = at_clock.get(name).map(|c| e.since(c).total());
+        let p = ProcessCpu {
+            user_s: e.user_s,
+            system_s: e.system_s,
+            cpu_s: e.total(),
+            share: ratio(e.total(), wall_s),
+            clock_cpu_s: clock,
+            clock_share: clock.map(|c| ratio(c, clock_wall_s)),
+        };
+        let k = r.kinds.entry(kind_of(name).to_string()).or_default();
+        k.processes += 1;
+        k.cpu_s += p.cpu_s;
+        k.clock_cpu_s += clock.unwrap_or(0.0);
+        r.total_cpu_s += p.cpu_s;
+        r.clock_cpu_s += clock.unwrap_or(0.0);
+        r.processes.insert(name.clone(), p);
+    }
+    for k in r.kinds.values_mut() {
+        k.share = ratio(k.cpu_s, wall_s);
+        k.clock_share = ratio(k.clock_cpu_s, clock_wall_s);
+    }
+    r.total_cores = ratio(r.total_cpu_s, wall_s);
+    r.clock_cores = ratio(r.clock_cpu_s, clock_wall_s);
+    r
 }
 
 /// One agent's costs (sums over its incarnations: a restart resets its counters).
@@ -114,6 +254,25 @@ pub struct WorldRecord {
     pub setpoints: u64,
     pub malformed_setpoints: u64,
     pub samples: Vec<RecordSample>,
+    #[serde(default)]
+    pub lateness: Option<RecordLateness>,
+    /// The world's own CPU time when its clock started and when it wrote the record.
+    #[serde(default)]
+    pub cpu_at_clock_start: Option<CpuTimes>,
+    #[serde(default)]
+    pub cpu: Option<CpuTimes>,
+}
+
+/// The world's lateness statistics in its record (`swarm_sim::Lateness`).
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct RecordLateness {
+    pub step_ms: f64,
+    pub steps: u64,
+    pub median_ms: Option<f64>,
+    pub p99_ms: Option<f64>,
+    pub max_ms: Option<f64>,
+    pub late_steps: u64,
+    pub real_time: bool,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize)]
@@ -145,6 +304,11 @@ pub fn run(args: &ZenohRunArgs) -> anyhow::Result<()> {
     let scenario = Scenario::from_toml_str(&text).with_context(|| format!("{}", path.display()))?;
     if !(args.time_scale.is_finite() && args.time_scale > 0.0) {
         bail!("--time-scale {} must be a positive number", args.time_scale);
+    }
+    if let Some(s) = args.radio_latency
+        && !(s.is_finite() && s >= 0.0)
+    {
+        bail!("--radio-latency {s} must be a finite number of seconds, at least 0");
     }
     if !args.zenoh_config.is_file() {
         bail!(
@@ -209,8 +373,11 @@ pub fn run(args: &ZenohRunArgs) -> anyhow::Result<()> {
     for z in &report.zenoh {
         let l = &z.radio_hop_latency_ms;
         let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
+        let modelled = z
+            .radio_latency_override_s
+            .map_or(String::new(), |s| format!(" ({} ms modelled)", s * 1e3));
         table.push_str(&format!(
-            "{}: world {:.1} s wall at time scale {}, radio hop latency median {} ms p99 {} ms ({} hops)\n",
+            "{}: world {:.1} s wall at time scale {}, radio hop latency median {} ms p99 {} ms ({} hops){modelled}\n",
             z.label,
             z.world_wall_s,
             z.time_scale,
@@ -218,6 +385,8 @@ pub fn run(args: &ZenohRunArgs) -> anyhow::Result<()> {
             f(l.p99),
             l.samples
         ));
+        table.push_str(&cpu_line(z));
+        table.push('\n');
     }
     table.push_str(&format!(
         "{} runs of {} s simulated over Zenoh in {wall:.2} s wall; report in {}",
@@ -226,6 +395,54 @@ pub fn run(args: &ZenohRunArgs) -> anyhow::Result<()> {
         dir.display()
     ));
     super::print_stdout(&table)
+}
+
+/// One line on the CPU time and real-time keeping of a run, e.g. `00-gdofcr: CPU 1.31 of
+/// 2 cores while the clock ran (world 0.05, emulator 0.21, agents 0.98 for 16, swarm
+/// 0.07), 1.20 over the 21.6 s run; world steps late median 0.1 ms, p99 2.3 ms, max 31.0
+/// ms, 9 of 2001 more than a motion step (10 ms): real time`.
+fn cpu_line(z: &ZenohRun) -> String {
+    let c = &z.cpu;
+    let kinds: Vec<String> = c
+        .kinds
+        .iter()
+        .map(|(k, v)| {
+            if v.processes > 1 {
+                format!("{k} {:.2} for {}", v.clock_share, v.processes)
+            } else {
+                format!("{k} {:.2}", v.clock_share)
+            }
+        })
+        .collect();
+    let unread = if c.unread.is_empty() {
+        String::new()
+    } else {
+        format!(", not read: {}", c.unread.join(" "))
+    };
+    let w = &z.world_lateness_ms;
+    let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
+    format!(
+        "{}: CPU {:.2} of {} cores while the clock ran ({}), {:.2} over the {:.1} s run{unread}; \
+         world steps late median {} ms, p99 {} ms, max {} ms, {} of {} more than a motion step \
+         ({} ms): {}",
+        z.label,
+        c.clock_cores,
+        c.cores,
+        kinds.join(", "),
+        c.total_cores,
+        c.wall_s,
+        f(w.median),
+        f(w.p99),
+        f(w.max),
+        w.late_steps,
+        w.steps,
+        w.motion_step,
+        if z.real_time {
+            "real time"
+        } else {
+            "NOT real time"
+        }
+    )
 }
 
 /// The sibling binaries of this executable.
@@ -292,6 +509,16 @@ impl Children {
         names
             .into_iter()
             .filter_map(|n| self.exited(&n).map(|s| (n, s.to_string())))
+            .collect()
+    }
+
+    /// The CPU time of every child not reaped yet (one that has exited but was not
+    /// reaped reads as its final time).
+    fn cpu_readings(&self) -> BTreeMap<String, CpuTimes> {
+        self.procs
+            .iter()
+            .filter(|(_, _, status)| status.is_none())
+            .filter_map(|(n, child, _)| Some((n.clone(), cpu::of_pid(child.id())?)))
             .collect()
     }
 
@@ -377,6 +604,21 @@ struct VariantRun<'a> {
     seed: u64,
     bins: &'a Binaries,
     dir: &'a Path,
+}
+
+/// What [`VariantRun::drive`] brings back.
+struct Driven {
+    collected: Collected,
+    /// Wall seconds the world's clock ran (as seen here).
+    world_wall: f64,
+    /// The emulator's counters.
+    emulator: Option<serde_json::Value>,
+    /// CPU times of the children and of this process (`swarm`) when the first clock
+    /// sample arrived, and when the world had exited, right before the others are
+    /// stopped; when that was.
+    cpu_at_clock: BTreeMap<String, CpuTimes>,
+    cpu_at_end: BTreeMap<String, CpuTimes>,
+    end: Instant,
 }
 
 /// What this peer collected during a run.
@@ -466,7 +708,14 @@ impl VariantRun<'_> {
         let exited_early = children.exited_all();
         children.stop_all();
         let _ = session.close().await;
-        let (mut collected, world_wall, emulator) = result?;
+        let Driven {
+            mut collected,
+            world_wall,
+            emulator,
+            mut cpu_at_clock,
+            mut cpu_at_end,
+            end,
+        } = result?;
         let text = std::fs::read_to_string(&record_path)
             .with_context(|| format!("the world wrote no record {}", record_path.display()))?;
         let record: WorldRecord = serde_json::from_str(&text)
@@ -490,6 +739,35 @@ impl VariantRun<'_> {
         let mut lat = collected.hop_latency_ms.clone();
         lat.sort_by(f64::total_cmp);
         let p = Percentiles::of(&lat);
+        // The world has exited: its own readings.
+        cpu_at_clock.remove("world");
+        cpu_at_end.remove("world");
+        if let Some(c) = record.cpu_at_clock_start {
+            cpu_at_clock.insert("world".into(), c);
+        }
+        if let Some(c) = record.cpu {
+            cpu_at_end.insert("world".into(), c);
+        }
+        let mut names: Vec<String> = pids.keys().cloned().collect();
+        names.push("swarm".into());
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let cpu = cpu_report(
+            cores,
+            (end - started).as_secs_f64(),
+            world_wall,
+            &names,
+            &cpu_at_clock,
+            &cpu_at_end,
+        );
+        let lateness = record.lateness;
+        let world_lateness = lateness.map_or_else(WorldLateness::default, |l| WorldLateness {
+            median: l.median_ms,
+            p99: l.p99_ms,
+            max: l.max_ms,
+            motion_step: l.step_ms,
+            steps: l.steps,
+            late_steps: l.late_steps,
+        });
         let zenoh = ZenohRun {
             variant: self.variant.index,
             label,
@@ -497,12 +775,16 @@ impl VariantRun<'_> {
             time_scale: self.args.time_scale,
             wall_s: started.elapsed().as_secs_f64(),
             world_wall_s: world_wall,
+            radio_latency_override_s: self.args.radio_latency,
             radio_hop_latency_ms: LatencyStats {
                 median: p.median,
                 p99: p.p99,
                 max: lat.last().copied(),
                 samples: lat.len() as u64,
             },
+            world_lateness_ms: world_lateness,
+            real_time: lateness.is_some_and(|l| l.real_time),
+            cpu,
             agents: agent_costs(&collected.telemetry),
             telemetry_received: collected.telemetry.len() as u64,
             telemetry_malformed: collected.telemetry_malformed,
@@ -518,7 +800,8 @@ impl VariantRun<'_> {
     }
 
     /// Starts the emulator and the agents, collects until the world exits; returns what
-    /// was collected, the wall time the world's clock ran and the emulator's counters.
+    /// was collected, the wall time the world's clock ran, the emulator's counters and
+    /// the CPU readings ([`Driven`]).
     #[allow(clippy::too_many_arguments)]
     async fn drive(
         &self,
@@ -529,7 +812,7 @@ impl VariantRun<'_> {
         children: &mut Children,
         pids: &mut BTreeMap<String, u32>,
         log: &dyn Fn(&str) -> anyhow::Result<Stdio>,
-    ) -> anyhow::Result<(Collected, f64, Option<serde_json::Value>)> {
+    ) -> anyhow::Result<Driven> {
         let zerr = |what: String| move |e: zenoh::Error| anyhow!("{what}: {e}");
         let telemetry = session
             .declare_subscriber(keys.telemetry_all())
@@ -552,21 +835,21 @@ impl VariantRun<'_> {
         let variant = self.variant.index.to_string();
         let seed = self.seed.to_string();
 
-        let pid = children.spawn(
-            "emulator",
-            die_with_parent(
-                Command::new(&self.bins.emulator)
-                    .arg("--scenario")
-                    .arg(scenario_path)
-                    .args(["--variant", &variant, "--seed", &seed])
-                    .arg("--zenoh-config")
-                    .arg(zcfg)
-                    .args(["--connect", endpoint])
-                    .stdin(Stdio::null())
-                    .stdout(Stdio::null())
-                    .stderr(log("emulator")?),
-            ),
-        )?;
+        let mut emulator = Command::new(&self.bins.emulator);
+        emulator
+            .arg("--scenario")
+            .arg(scenario_path)
+            .args(["--variant", &variant, "--seed", &seed])
+            .arg("--zenoh-config")
+            .arg(zcfg)
+            .args(["--connect", endpoint])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log("emulator")?);
+        if let Some(s) = self.args.radio_latency {
+            emulator.args(["--radio-latency", &s.to_string()]);
+        }
+        let pid = children.spawn("emulator", die_with_parent(&mut emulator))?;
         pids.insert("emulator".to_string(), pid);
         // The emulator is up when it answers; agents start after it, so that it hears
         // their first broadcasts.
@@ -619,6 +902,14 @@ impl VariantRun<'_> {
         let deadline = Instant::now() + STARTUP + Duration::from_secs_f64(sim_wall * 2.0 + 30.0);
         let mut collected = Collected::default();
         let mut first_clock: Option<Instant> = None;
+        let mut cpu_at_clock = BTreeMap::new();
+        let readings = |children: &Children| {
+            let mut r = children.cpu_readings();
+            if let Some(c) = cpu::own() {
+                r.insert("swarm".to_string(), c);
+            }
+            r
+        };
         let mut poll = tokio::time::interval(Duration::from_millis(50));
         let status = loop {
             tokio::select! {
@@ -640,6 +931,7 @@ impl VariantRun<'_> {
                 }
                 Ok(_) = clock.recv_async(), if first_clock.is_none() => {
                     first_clock = Some(Instant::now());
+                    cpu_at_clock = readings(children);
                 }
                 _ = poll.tick() => {
                     if let Some(s) = children.exited("world") {
@@ -659,7 +951,9 @@ impl VariantRun<'_> {
                 self.dir.join(format!("logs-{label}/world.log")).display()
             );
         }
-        let world_wall = first_clock.map_or(0.0, |t| t.elapsed().as_secs_f64());
+        let end = Instant::now();
+        let cpu_at_end = readings(children);
+        let world_wall = first_clock.map_or(0.0, |t| (end - t).as_secs_f64());
         // Telemetry still queued.
         while let Ok(Some(s)) = telemetry.try_recv() {
             if let Ok(t) = messages::decode::<Telemetry>(&s.payload().to_bytes()) {
@@ -667,7 +961,14 @@ impl VariantRun<'_> {
             }
         }
         let emulator = query_counters(session, keys).await;
-        Ok((collected, world_wall, emulator))
+        Ok(Driven {
+            collected,
+            world_wall,
+            emulator,
+            cpu_at_clock,
+            cpu_at_end,
+            end,
+        })
     }
 }
 
@@ -924,5 +1225,71 @@ pub fn compute_metrics(
         final_teams,
         radio,
         compute_samples_us: compute,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn t(user_s: f64, system_s: f64) -> CpuTimes {
+        CpuTimes { user_s, system_s }
+    }
+
+    #[test]
+    fn cpu_report_sums_processes_and_kinds_over_their_wall_times() {
+        let names: Vec<String> = ["world", "emulator", "agent-0", "agent-1", "swarm", "gone"]
+            .map(String::from)
+            .to_vec();
+        let end: BTreeMap<String, CpuTimes> = [
+            ("world", t(1.0, 1.0)),
+            ("emulator", t(0.5, 0.5)),
+            ("agent-0", t(2.0, 1.0)),
+            ("agent-1", t(3.0, 1.0)),
+            ("swarm", t(0.25, 0.25)),
+        ]
+        .map(|(n, c)| (n.to_string(), c))
+        .into();
+        // No clock-start reading of the emulator.
+        let at_clock: BTreeMap<String, CpuTimes> = [
+            ("world", t(0.0, 0.0)),
+            ("agent-0", t(0.5, 0.5)),
+            ("agent-1", t(1.0, 0.0)),
+            ("swarm", t(0.25, 0.0)),
+        ]
+        .map(|(n, c)| (n.to_string(), c))
+        .into();
+        let r = cpu_report(2, 10.0, 8.0, &names, &at_clock, &end);
+        assert_eq!(r.unread, vec!["gone".to_string()]);
+        assert_eq!(r.processes.len(), 5);
+        let a0 = r.processes["agent-0"];
+        assert_eq!((a0.cpu_s, a0.share), (3.0, 0.3));
+        assert_eq!((a0.clock_cpu_s, a0.clock_share), (Some(2.0), Some(0.25)));
+        let e = r.processes["emulator"];
+        assert_eq!((e.cpu_s, e.clock_cpu_s, e.clock_share), (1.0, None, None));
+        let agents = r.kinds["agents"];
+        assert_eq!(agents.processes, 2);
+        assert_eq!((agents.cpu_s, agents.share), (7.0, 0.7));
+        assert_eq!((agents.clock_cpu_s, agents.clock_share), (5.0, 0.625));
+        assert_eq!(r.kinds.len(), 4);
+        assert_eq!(r.total_cpu_s, 10.5);
+        assert_eq!(r.total_cores, 1.05);
+        // world 2, agents 5, swarm 0.25; the emulator has no clock-start reading.
+        assert_eq!(r.clock_cpu_s, 7.25);
+        assert_eq!(r.clock_cores, 7.25 / 8.0);
+    }
+
+    #[test]
+    fn cpu_report_of_nothing_has_no_shares() {
+        let r = cpu_report(2, 0.0, 0.0, &[], &BTreeMap::new(), &BTreeMap::new());
+        assert_eq!((r.total_cores, r.clock_cores), (0.0, 0.0));
+        assert!(r.processes.is_empty() && r.unread.is_empty());
+    }
+
+    #[test]
+    fn agents_are_one_kind() {
+        assert_eq!(kind_of("agent-12"), "agents");
+        assert_eq!(kind_of("world"), "world");
+        assert_eq!(kind_of("emulator"), "emulator");
     }
 }
