@@ -150,7 +150,8 @@ fn aggregate_line(name: &str, a: &Aggregate) -> String {
     format!(
         "{name}: {} runs, success {:.0} %, collisions {}/{}, deadlocks {}, time to goal {} s, \
          inter-agent distance mean {} max {} min {} std {} m, split {:.1} s, broken {:.1} s, \
-         compute median {} us p99 {} us per agent iteration",
+         compute median {} us p99 {} us per agent iteration, decision {} ms after the \
+         epoch start (p99 {} ms), separations {}",
         a.runs,
         100.0 * a.success_rate,
         a.collisions.robot_robot,
@@ -165,5 +166,8 @@ fn aggregate_line(name: &str, a: &Aggregate) -> String {
         a.time_broken_s,
         f(a.compute_us_per_agent_iteration.median),
         f(a.compute_us_per_agent_iteration.p99),
+        f(a.decision_delay_ms.median),
+        f(a.decision_delay_ms.p99),
+        a.separations,
     )
 }

@@ -1167,8 +1167,10 @@ pub fn compute_metrics(
             events.record(e);
         }
     }
-    // One compute sample per iteration (the driver reports the last complete one).
+    // One compute sample per iteration (the driver reports the last complete one),
+    // and one decision delay.
     let mut compute = Vec::new();
+    let mut decision = Vec::new();
     for list in &per_agent {
         let mut seen = 0u64;
         let mut prev: Option<&Telemetry> = None;
@@ -1179,6 +1181,11 @@ pub fn compute_metrics(
             prev = Some(t);
             if t.iterations > seen && t.iterations > 1 && t.compute_us > 0.0 {
                 compute.push(t.compute_us);
+            }
+            if t.iterations > seen
+                && let Some(d) = t.decision_delay
+            {
+                decision.push(d * 1e3);
             }
             seen = seen.max(t.iterations);
         }
@@ -1217,14 +1224,17 @@ pub fn compute_metrics(
         time_broken_s: time_broken,
         splits: events.splits(),
         merges: events.merges(),
+        separations: events.separations(),
         deadlock,
         compute_us_per_agent_iteration: Percentiles::of(&compute),
+        decision_delay_ms: Percentiles::of(&decision),
         messages_per_agent_iteration: per_iteration(costs.values().map(|c| c.messages_sent).sum()),
         bytes_per_agent_iteration: per_iteration(costs.values().map(|c| c.bytes_sent).sum()),
         agent_iterations: iterations,
         final_teams,
         radio,
         compute_samples_us: compute,
+        decision_samples_ms: decision,
     }
 }
 

@@ -10,7 +10,12 @@
 //! - compute time per agent iteration: wall clock around the agent's `handle` calls,
 //!   summed per iteration (the only clock the simulator reads; it varies run to run and
 //!   is therefore kept out of every other measure);
-//! - messages and bytes sent per agent iteration.
+//! - messages and bytes sent per agent iteration;
+//! - decision delay per agent iteration: shared-clock time from the epoch start to the
+//!   decision (three floods and the computations; in the embedded simulator the floods
+//!   cost the modelled radio latency and the computations no simulated time);
+//! - separations: teams that went on without some members (crash, radio partition),
+//!   beside the splits by the intersection graph.
 
 use protocol::Method;
 use serde::Serialize;
@@ -142,8 +147,12 @@ pub struct RunMetrics {
     pub splits: u64,
     /// Distinct merges.
     pub merges: u64,
+    /// Distinct teams that separated (went on without members they could not reach).
+    pub separations: u64,
     pub deadlock: bool,
     pub compute_us_per_agent_iteration: Percentiles,
+    /// Milliseconds of the shared clock from an epoch start to its decision.
+    pub decision_delay_ms: Percentiles,
     pub messages_per_agent_iteration: f64,
     pub bytes_per_agent_iteration: f64,
     /// Iterations summed over the agents.
@@ -155,6 +164,9 @@ pub struct RunMetrics {
     /// Every agent iteration's compute time (us), for the pooled summary.
     #[serde(skip)]
     pub compute_samples_us: Vec<f64>,
+    /// Every agent iteration's decision delay (ms), for the pooled summary.
+    #[serde(skip)]
+    pub decision_samples_ms: Vec<f64>,
 }
 
 /// Aggregates of a set of runs.
@@ -177,8 +189,10 @@ pub struct Aggregate {
     /// Sums over runs.
     pub splits: u64,
     pub merges: u64,
+    pub separations: u64,
     /// Pooled over every agent iteration of every run.
     pub compute_us_per_agent_iteration: Percentiles,
+    pub decision_delay_ms: Percentiles,
     /// Means over runs.
     pub messages_per_agent_iteration: f64,
     pub bytes_per_agent_iteration: f64,
@@ -225,10 +239,12 @@ pub fn aggregate<'a>(runs: impl Iterator<Item = &'a RunMetrics> + Clone) -> Aggr
     let n = runs.clone().count();
     let mut distances = DistanceAccumulator::default();
     let mut compute = Vec::new();
+    let mut decision = Vec::new();
     let mut collisions = Collisions::default();
     for r in runs.clone() {
         distances.merge(&r.inter_agent_distance_m);
         compute.extend_from_slice(&r.compute_samples_us);
+        decision.extend_from_slice(&r.decision_samples_ms);
         collisions.robot_robot += r.collisions.robot_robot;
         collisions.robot_obstacle += r.collisions.robot_obstacle;
     }
@@ -249,7 +265,9 @@ pub fn aggregate<'a>(runs: impl Iterator<Item = &'a RunMetrics> + Clone) -> Aggr
         time_broken_s: mean_of(runs.clone().map(|r| r.time_broken_s)).unwrap_or(0.0),
         splits: runs.clone().map(|r| r.splits).sum(),
         merges: runs.clone().map(|r| r.merges).sum(),
+        separations: runs.clone().map(|r| r.separations).sum(),
         compute_us_per_agent_iteration: Percentiles::of(&compute),
+        decision_delay_ms: Percentiles::of(&decision),
         messages_per_agent_iteration: mean_of(runs.clone().map(|r| r.messages_per_agent_iteration))
             .unwrap_or(0.0),
         bytes_per_agent_iteration: mean_of(runs.map(|r| r.bytes_per_agent_iteration))

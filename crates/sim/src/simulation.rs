@@ -153,6 +153,8 @@ struct Slot {
     bucket_us: f64,
     last_iteration: u64,
     compute_us: Vec<f64>,
+    /// Decision delay of every iteration (ms).
+    decision_ms: Vec<f64>,
     /// Counters of agents replaced by a restart.
     retired_iterations: u64,
     retired_messages: u64,
@@ -242,6 +244,7 @@ impl<'a> Simulation<'a> {
                 bucket_us: 0.0,
                 last_iteration: 0,
                 compute_us: Vec::new(),
+                decision_ms: Vec::new(),
                 retired_iterations: 0,
                 retired_messages: 0,
                 retired_bytes: 0,
@@ -499,6 +502,9 @@ impl<'a> Simulation<'a> {
             if s.last_iteration > 0 {
                 s.compute_us.push(s.bucket_us);
             }
+            if let Some(d) = s.agent.stats().last_decision_delay {
+                s.decision_ms.push(d * 1e3);
+            }
             s.bucket_us = elapsed_us;
             s.last_iteration = iterations;
         } else {
@@ -683,8 +689,10 @@ impl<'a> Simulation<'a> {
         let success = self.time_to_goal.is_some();
         let deadlock = !success && self.deadlocked(end, &states);
         let mut compute = Vec::new();
+        let mut decision = Vec::new();
         let (mut iterations, mut messages, mut bytes) = (0u64, 0u64, 0u64);
         for s in &mut self.slots {
+            decision.extend_from_slice(&s.decision_ms);
             if s.last_iteration > 0 {
                 s.compute_us.push(s.bucket_us);
                 s.bucket_us = 0.0;
@@ -728,14 +736,17 @@ impl<'a> Simulation<'a> {
             time_broken_s: self.time_broken,
             splits: self.team_events.splits(),
             merges: self.team_events.merges(),
+            separations: self.team_events.separations(),
             deadlock,
             compute_us_per_agent_iteration: Percentiles::of(&compute),
+            decision_delay_ms: Percentiles::of(&decision),
             messages_per_agent_iteration: per_iteration(messages),
             bytes_per_agent_iteration: per_iteration(bytes),
             agent_iterations: iterations,
             final_teams,
             radio: self.radio.counters().total,
             compute_samples_us: compute,
+            decision_samples_ms: decision,
         };
         RunResult {
             variant: v,
@@ -784,6 +795,8 @@ fn steps_per_period(rate: f64, dt: f64) -> u64 {
 pub struct TeamEvents {
     splits: BTreeSet<(TeamId, [TeamId; 2])>,
     merges: BTreeSet<([TeamId; 2], TeamId)>,
+    /// The teams that separated (each side reports it, from the same team).
+    separated: BTreeSet<TeamId>,
 }
 
 impl TeamEvents {
@@ -796,6 +809,7 @@ impl TeamEvents {
                 f.sort_unstable();
                 self.merges.insert((f, *into))
             }
+            Event::Separated { from, .. } => self.separated.insert(*from),
             _ => false,
         }
     }
@@ -806,6 +820,10 @@ impl TeamEvents {
 
     pub fn merges(&self) -> u64 {
         self.merges.len() as u64
+    }
+
+    pub fn separations(&self) -> u64 {
+        self.separated.len() as u64
     }
 }
 
