@@ -11,9 +11,10 @@
 //! 2. the motion model ([`sim::motion::PointMass`]) integrates every drone over `dt`;
 //! 3. collisions are counted as the embedded simulation counts them (entries into
 //!    collision, per pair, with the exact cylinders);
-//! 4. it publishes `world/clock` and `world/pose/<id>` of every drone every step, and
-//!    `world/sensed/<id>` (the obstacles within `r_B`, `sim::world::World::sense`) at the
-//!    planner rate; samples of every drone are kept at the trace rate.
+//! 4. it publishes `world/clock` and `world/pose/<id>` of every drone every step, and at
+//!    the planner rate, before the pose, `world/sensed/<id>` (the obstacles within
+//!    `r_B`, `sim::world::World::sense`); samples of every drone are kept at the trace
+//!    rate.
 //!
 //! The step counter drives time, not the wall clock: a late step is caught up (several
 //! steps in a row), so simulated time stays `k dt` and the motion is the same however the
@@ -483,6 +484,15 @@ impl WorldPeer {
         let r_b = self.scenario.method.r_b;
         for (i, d) in self.drones.iter().enumerate() {
             let s = d.body.state();
+            // What the drone senses goes first: an agent observes when the pose of its
+            // planner instant arrives, and must have that instant's obstacles by then.
+            if with_sensed {
+                let obstacles = self.world.sense(t, &s.position, r_b, &mut self.min_norm);
+                let msg = Sensed { time: t, obstacles };
+                if let Err(e) = sensed[i].put(messages::encode(&msg)).await {
+                    warn!(agent = d.id, error = %e, "publishing sensed obstacles");
+                }
+            }
             let pose = Pose {
                 time: t,
                 position: s.position,
@@ -490,13 +500,6 @@ impl WorldPeer {
             };
             if let Err(e) = poses[i].put(messages::encode(&pose)).await {
                 warn!(agent = d.id, error = %e, "publishing a pose");
-            }
-            if with_sensed {
-                let obstacles = self.world.sense(t, &s.position, r_b, &mut self.min_norm);
-                let msg = Sensed { time: t, obstacles };
-                if let Err(e) = sensed[i].put(messages::encode(&msg)).await {
-                    warn!(agent = d.id, error = %e, "publishing sensed obstacles");
-                }
             }
         }
     }
