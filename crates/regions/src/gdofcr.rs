@@ -48,7 +48,8 @@ pub struct RegionParams {
     /// Hysteresis (rad) on the avoidance side against a static obstacle, see
     /// [`crate::goal::GoalParams::hysteresis`].
     pub hysteresis: f64,
-    /// Optional world bounds (e.g. floor and ceiling) intersected with the view box.
+    /// Optional world bounds (e.g. floor and ceiling): the workspace the robot's whole
+    /// body stays in, intersected with the view box (see [`region_bounds`]).
     pub world_bounds: Option<(Vec3, Vec3)>,
     /// Values of `alpha_d` tried, in order, after the nominal one fails (4-2-3).
     pub alpha_d_relaxations: Vec<f64>,
@@ -184,25 +185,64 @@ impl RegionParams {
     }
 }
 
+/// How far beyond a robot's own coordinate the workspace face it stands past admits
+/// positions at `t = 0` (m), see [`region_bounds`]: the seed `(p, 0)` then lies strictly
+/// inside, as the clipping of the goal seed needs.
+pub const WORKSPACE_RECOVERY_SLACK: f64 = 0.01;
+
 /// The bounds of every region: the view box of half-width `r_B` around the agent, the
-/// optional world bounds, and `0 <= t <= tau` (thesis 4-2-3).
+/// optional workspace, and `0 <= t <= tau` (thesis 4-2-3).
+///
+/// The workspace enters as an obstacle would (2-4): its outside is forbidden to the
+/// robot's whole cylinder `A(p)`, so the robot's centre is bounded by the workspace
+/// shrunk by the radius `r` in `x`, `y` and by the half-height `h` in `z`. A robot that
+/// stands beyond such a face (tracking error, the local planner's avoidance, or a start
+/// outside) could not contain its own seed `(p, 0)` there, and a region that does not
+/// exist stops its whole team. The face is then tilted in position-time instead,
+/// `e . x + ((b_0 - c) / tau) t <= b_0` with `b_0 = e . p + WORKSPACE_RECOVERY_SLACK`:
+/// at `t = 0` it admits no more than the robot's current position (plus the slack), at
+/// `t = tau`, where the formation's slots are (4-18), exactly the shrunk workspace.
 pub fn region_bounds(position: &Vec3, params: &RegionParams) -> HPolytope<4> {
-    let mut lo = position.add_scalar(-params.r_b);
-    let mut hi = position.add_scalar(params.r_b);
-    if let Some((wlo, whi)) = params.world_bounds {
-        lo = lo.sup(&wlo);
-        hi = hi.inf(&whi);
-    }
+    let inner = inner_workspace(params);
     let mut bounds = HPolytope::with_capacity(8);
     for k in 0..3 {
-        let mut e = Vec4::zeros();
-        e[k] = 1.0;
-        bounds.push_unit(e, hi[k]);
-        bounds.push_unit(-e, -lo[k]);
+        // The face `sign x_k <= bound`, upper side first.
+        for sign in [1.0, -1.0] {
+            let mut e = Vec4::zeros();
+            e[k] = sign;
+            let p = sign * position[k];
+            let view = p + params.r_b;
+            let Some(c) = inner.map(|(lo, hi)| if sign > 0.0 { hi[k] } else { -lo[k] }) else {
+                bounds.push_unit(e, view);
+                continue;
+            };
+            let b0 = p + WORKSPACE_RECOVERY_SLACK;
+            if b0 <= c || view <= c {
+                bounds.push_unit(e, view.min(c));
+                continue;
+            }
+            let mut a = e;
+            a[3] = (b0 - c) / params.tau;
+            let n = a.norm();
+            bounds.push_unit(a / n, b0 / n);
+            if view < b0 {
+                bounds.push_unit(e, view);
+            }
+        }
     }
     bounds.push_unit(Vec4::new(0.0, 0.0, 0.0, 1.0), params.tau);
     bounds.push_unit(Vec4::new(0.0, 0.0, 0.0, -1.0), 0.0);
     bounds
+}
+
+/// The box of the robot centres whose cylinder lies inside the world bounds: the bounds
+/// shrunk by `(r, r, h)` (2-4), if there are bounds.
+pub fn inner_workspace(params: &RegionParams) -> Option<(Vec3, Vec3)> {
+    params.world_bounds.map(|(wlo, whi)| {
+        let r = params.robot;
+        let m = Vec3::new(r.radius, r.radius, r.half_height);
+        (wlo + m, whi - m)
+    })
 }
 
 /// The avoidance half-space of a static obstacle: the side of the plane through the
@@ -497,7 +537,8 @@ impl RegionComputer {
     }
 
     /// The original approach's region for one agent: IRIS seeded by the agent staying
-    /// where it is over the horizon, `(p, 0)` and `(p, tau)`.
+    /// where it is over the horizon, `(p, 0)` and `(p, tau)`; a robot beyond a face of the
+    /// workspace (see [`region_bounds`]) by the nearest admissible position at `tau`.
     pub fn original(
         &mut self,
         view: &AgentView<'_>,
@@ -505,9 +546,15 @@ impl RegionComputer {
     ) -> Result<Inflated, RegionError> {
         check_view(view)?;
         let p = view.position;
+        let mut q = p;
+        if let Some((lo, hi)) = inner_workspace(params) {
+            for k in 0..3 {
+                q[k] = q[k].max(lo[k]).min(hi[k]);
+            }
+        }
         let seeds = [
             Vec4::new(p.x, p.y, p.z, 0.0),
-            Vec4::new(p.x, p.y, p.z, params.tau),
+            Vec4::new(q.x, q.y, q.z, params.tau),
         ];
         let bounds = region_bounds(&p, params);
         self.iris(&seeds, view.obstacles, &bounds, params)
@@ -734,5 +781,104 @@ mod tests {
             matches!(err, RegionError::RobotInCollision { obstacle: 0, .. }),
             "{err:?}"
         );
+    }
+
+    /// The sixteen-static workspace: floor at 0, ceiling at 10, walls at 0 and 16.
+    fn in_workspace(params: &RegionParams) -> RegionParams {
+        RegionParams {
+            world_bounds: Some((Vec3::new(0.0, 0.0, 0.0), Vec3::new(16.0, 16.0, 10.0))),
+            ..params.clone()
+        }
+    }
+
+    /// Whether the robot's cylinder around `x` lies inside the workspace of
+    /// [`in_workspace`] (to `tol`): `r <= x, y <= 16 - r` and `h <= z <= 10 - h`.
+    fn body_inside(x: &Vec4, params: &RegionParams, tol: f64) -> bool {
+        let (r, h) = (params.robot.radius, params.robot.half_height);
+        (r - tol..=16.0 - r + tol).contains(&x.x)
+            && (r - tol..=16.0 - r + tol).contains(&x.y)
+            && (h - tol..=10.0 - h + tol).contains(&x.z)
+    }
+
+    /// Every point of a grid around `p` (0.05 m apart across the faces of the workspace,
+    /// at five times over the horizon) that `region` contains.
+    fn sampled_points(region: &HPolytope<4>, p: &Vec3, tau: f64) -> Vec<Vec4> {
+        let mut out = Vec::new();
+        for it in 0..=4 {
+            let t = tau * it as f64 / 4.0;
+            for i in -40..=40 {
+                for j in -10..=10 {
+                    for k in -40..=40 {
+                        let x = Vec4::new(
+                            p.x + 0.05 * i as f64,
+                            p.y + 0.3 * j as f64,
+                            p.z + 0.05 * k as f64,
+                            t,
+                        );
+                        if region.contains(&x, 0.0) {
+                            out.push(x);
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn regions_keep_the_robots_body_inside_the_workspace() {
+        // Near the floor and near a wall: (2-4) with the workspace's outside as the
+        // obstacle bounds the centre by r across and h up and down.
+        let params = in_workspace(&RegionParams::default());
+        let mut c = RegionComputer::new();
+        for p in [[2.0, 8.0, 0.5], [0.6, 8.0, 6.0], [15.5, 8.0, 9.7]] {
+            let v = view(p, [14.0, 8.0, p[2]], &[]);
+            let g = c.gdofcr(&v, &params).unwrap();
+            assert_seeds_inside(&g);
+            let o = c.original(&v, &params).unwrap();
+            for region in [&g.region.polytope, &o.polytope] {
+                let inside = sampled_points(region, &v.position, params.tau);
+                assert!(inside.len() > 1000, "{p:?}: {} points", inside.len());
+                for x in &inside {
+                    assert!(body_inside(x, &params, 1e-9), "{p:?}: {x:?} in the region");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_robot_past_a_workspace_face_gets_a_region_that_leads_back_inside() {
+        // Outside the workspace (the back row of a 4x4 square centred 2 m from the wall),
+        // inside it but with the body across the wall, and below the floor's margin.
+        let params = in_workspace(&RegionParams::default());
+        let mut c = RegionComputer::new();
+        for (p, out) in [
+            ([-0.25, 5.75, 6.0], Vec4::new(-1.0, 0.0, 0.0, 0.0)),
+            ([15.9, 8.0, 6.0], Vec4::new(1.0, 0.0, 0.0, 0.0)),
+            ([2.0, 8.0, 0.05], Vec4::new(0.0, 0.0, -1.0, 0.0)),
+        ] {
+            let v = view(p, [14.0, 8.0, 6.0], &[]);
+            let g = c
+                .gdofcr(&v, &params)
+                .unwrap_or_else(|e| panic!("{p:?}: {e}"));
+            assert_seeds_inside(&g);
+            let o = c
+                .original(&v, &params)
+                .unwrap_or_else(|e| panic!("{p:?}: {e}"));
+            let here = Vec4::new(p[0], p[1], p[2], 0.0);
+            for region in [&g.region.polytope, &o.polytope] {
+                assert!(region.contains(&here, 1e-9), "{p:?}: (p, 0) outside");
+                // No further out than the robot already is (plus the slack) at t = 0 ...
+                let beyond = here + out * (2.0 * WORKSPACE_RECOVERY_SLACK);
+                assert!(!region.contains(&beyond, 0.0), "{p:?}: {beyond:?} admitted");
+                // ... and at tau, where the slots are, only where the body is inside.
+                let inside = sampled_points(region, &v.position, params.tau);
+                let at_tau: Vec<_> = inside.iter().filter(|x| x.w == params.tau).collect();
+                assert!(!at_tau.is_empty(), "{p:?}: nothing at tau");
+                for x in at_tau {
+                    assert!(body_inside(x, &params, 1e-9), "{p:?}: {x:?} at tau");
+                }
+            }
+        }
     }
 }
