@@ -185,3 +185,127 @@ impl FormationStep {
         hold
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::canonical_rows;
+    use formation::{RobotShape, TemplateLibrary};
+    use regions::gdofcr::{AgentView, RegionComputer, RegionParams};
+
+    /// The start of `configs/scenarios/sixteen-static.toml`: a 4x4 square of spacing
+    /// 1.5 m centred at [2, 8, 6], whose back row (x = -0.25) stands outside the workspace
+    /// [0, 16] x [0, 16] x [0, 10]; free space, reference [14, 8, 6]. Every member computes
+    /// its regions as an agent does, then the formation step; the result is checked
+    /// against the thesis's conditions directly rather than through the solver.
+    #[test]
+    fn sixteen_robots_with_a_row_past_the_workspace_wall_agree_on_a_safe_formation() {
+        let params = RegionParams {
+            world_bounds: Some((Vec3::new(0.0, 0.0, 0.0), Vec3::new(16.0, 16.0, 10.0))),
+            ..RegionParams::default()
+        };
+        let (tau, q_max) = (params.tau, params.q_max);
+        let robot = RobotShape {
+            radius: params.robot.radius,
+            half_height: params.robot.half_height,
+        };
+        let reference = Vec3::new(14.0, 8.0, 6.0);
+        let positions: Vec<Vec3> = (0..16)
+            .map(|n| {
+                Vec3::new(
+                    -0.25 + 1.5 * (n / 4) as f64,
+                    5.75 + 1.5 * (n % 4) as f64,
+                    6.0,
+                )
+            })
+            .collect();
+        let centroid = positions.iter().sum::<Vec3>() / 16.0;
+        let mut computer = RegionComputer::new();
+        // Each member's goal-directed and original rows, `None` where it has none.
+        type Rows = Option<Vec<Row>>;
+        let mut rows: Vec<(Rows, Rows)> = Vec::new();
+        for p in &positions {
+            let view = AgentView {
+                position: *p,
+                reference,
+                preferred_velocity: (reference - centroid).normalize() * q_max,
+                obstacles: &[],
+                previous_action: None,
+            };
+            let goal = computer
+                .gdofcr(&view, &params)
+                .ok()
+                .map(|g| canonical_rows(&g.region.polytope));
+            let original = computer
+                .original(&view, &params)
+                .ok()
+                .map(|r| canonical_rows(&r.polytope));
+            rows.push((goal, original));
+        }
+        let members: Vec<Member<'_>> = positions
+            .iter()
+            .zip(&rows)
+            .enumerate()
+            .map(|(id, (p, (goal, original)))| Member {
+                id: id as AgentId,
+                position: *p,
+                goal: goal.as_deref(),
+                original: original.as_deref(),
+            })
+            .collect();
+        let library = TemplateLibrary::thesis_defaults();
+        let templates = library.for_size(16).unwrap();
+        let settings = FormationSettings {
+            robot,
+            ..FormationSettings::default()
+        };
+        let mut step = FormationStep::new(settings).unwrap();
+        let mut targets = Vec::new();
+        let mut found = Vec::new();
+        for m in &members {
+            let s = step.run(
+                m.id, m.position, &members, true, tau, q_max, &reference, templates,
+            );
+            assert_ne!(s.found, Found::Infeasible, "member {} holds", m.id);
+            assert!(s.in_region, "member {}", m.id);
+            targets.push(s.target);
+            found.push(s.found);
+        }
+        assert!(found.iter().all(|f| *f == found[0]), "{found:?}");
+        let mut region = HPolytope::<4>::new();
+        let mut part = HPolytope::<4>::new();
+        for m in &members {
+            let rows = if found[0] == Found::Primary {
+                m.goal
+            } else {
+                m.original
+            };
+            polytope_of(rows.expect("every member has its region"), &mut part);
+            region.extend_from(&part);
+        }
+        let clearance = 2.0 * robot.radius.max(robot.half_height);
+        for (i, r) in targets.iter().enumerate() {
+            // In every member's region at t_0 + tau (4-18).
+            assert!(
+                region.contains(&Vec4::new(r.x, r.y, r.z, tau), 1e-6),
+                "slot {i}"
+            );
+            // The body inside the workspace.
+            let (a, h) = (robot.radius, robot.half_height);
+            assert!(
+                (a - 1e-6..=16.0 - a + 1e-6).contains(&r.x)
+                    && (a - 1e-6..=16.0 - a + 1e-6).contains(&r.y)
+                    && (h - 1e-6..=10.0 - h + 1e-6).contains(&r.z),
+                "slot {i} at {r:?}"
+            );
+            // Reachable within tau at q_max from every member (4-4).
+            for p in &positions {
+                assert!((r - p).norm() <= q_max * tau + 1e-9, "slot {i} from {p:?}");
+            }
+            // One robot per slot, clear of the others (4-18: s d_0 >= 2 max(r, h)).
+            for (j, q) in targets.iter().enumerate().skip(i + 1) {
+                assert!((r - q).norm() >= clearance - 1e-6, "slots {i} and {j}");
+            }
+        }
+    }
+}
