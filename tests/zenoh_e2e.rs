@@ -101,12 +101,16 @@ fn tempdir(name: &str) -> PathBuf {
 }
 
 fn zenoh_cmd(variant: usize, time_scale: f64, report: &Path) -> Command {
+    zenoh_cmd_of(SCENARIO, variant, time_scale, report)
+}
+
+fn zenoh_cmd_of(scenario: &str, variant: usize, time_scale: f64, report: &Path) -> Command {
     peer_binary("swarm-sim");
     peer_binary("net-emulator");
     peer_binary("swarm-agent");
     let mut c = Command::new(swarm());
     c.current_dir(repo())
-        .args(["run", "--zenoh", SCENARIO, "--only", &variant.to_string()])
+        .args(["run", "--zenoh", scenario, "--only", &variant.to_string()])
         .args(["--time-scale", &time_scale.to_string()])
         .arg("--report")
         .arg(report)
@@ -178,8 +182,12 @@ struct Watch {
 
 impl Watch {
     async fn new(s: &Session) -> Self {
+        Self::new_on(s, &keys()).await
+    }
+
+    async fn new_on(s: &Session, keys: &Keys) -> Self {
         let sub = s
-            .declare_subscriber(keys().telemetry_all())
+            .declare_subscriber(keys.telemetry_all())
             .await
             .expect("telemetry subscriber");
         Self {
@@ -248,10 +256,15 @@ fn frontal_case_over_zenoh_reaches_the_reference_without_collision() {
     assert_eq!(z["collisions"], e["collisions"], "zenoh {z}\nembedded {e}");
     assert_eq!(z["collisions"]["robot_robot"], 0, "{z}");
     assert_eq!(z["collisions"]["robot_obstacle"], 0, "{z}");
-    // Split and merge counts are not compared with the embedded run: in real time the
-    // agents observe the world at slightly different instants than the deterministic
-    // simulator, and whether the frontal team splits has been seen to vary (0 to 2
-    // splits) from run to run.
+    // The agents observe at the instants the embedded simulator uses (multiples of the
+    // planner period), so the same decisions are taken: the team splits and merges as
+    // often as in the embedded run.
+    assert_eq!(z["splits"], e["splits"], "zenoh {z}\nembedded {e}");
+    assert_eq!(z["merges"], e["merges"], "zenoh {z}\nembedded {e}");
+    assert!(
+        e["splits"].as_u64().unwrap() >= 1,
+        "the frontal team splits: {e}"
+    );
     assert_eq!(z["final_teams"], 1, "{z}");
     assert_eq!(z["deadlock"], false);
     // Every RunMetrics field of the embedded run is there.
@@ -412,4 +425,206 @@ fn malformed_and_oversized_radio_payloads_are_counted_and_dropped() {
             dropped(a)
         );
     }
+}
+
+/// The fault scenario: a short flight, then the team holds its reference.
+const FAULTS: &str = "configs/scenarios/faults.toml";
+
+/// Every agent of `n` reports the same team of `n`.
+fn all_one_team(m: &BTreeMap<u32, Telemetry>, n: usize) -> bool {
+    let Some(first) = m.values().next() else {
+        return false;
+    };
+    m.len() == n
+        && m.values()
+            .all(|t| t.team == first.team && t.members.len() == n)
+}
+
+/// `swarm fault ARGS` against the emulator at `endpoint`; panics unless it is applied.
+fn fault(endpoint: &str, args: &[&str]) {
+    let out = Command::new(swarm())
+        .current_dir(repo())
+        .arg("fault")
+        .args(args)
+        .args([
+            "--connect",
+            endpoint,
+            "--swarm-id",
+            &keys_of(FAULTS).0.to_string(),
+        ])
+        .output()
+        .expect("swarm fault");
+    assert!(
+        out.status.success(),
+        "swarm fault {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn keys_of(scenario: &str) -> (u32, Keys) {
+    let text = std::fs::read_to_string(repo().join(scenario)).expect("scenario");
+    let id = sim::Scenario::from_toml_str(&text)
+        .expect("scenario parses")
+        .swarm_id;
+    (id, Keys::new(id))
+}
+
+#[test]
+fn a_live_partition_splits_by_connectivity_and_heal_merges() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let report = tempdir("partition");
+    let mut guard = Guard::default();
+    guard.spawn(&mut zenoh_cmd_of(FAULTS, 0, 1.0, &report));
+    let procs = processes(&report, "00-gdofcr", Duration::from_secs(60));
+    let endpoint = procs["endpoint"].as_str().unwrap().to_string();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let s = observer(&endpoint).await;
+        let mut watch = Watch::new_on(&s, &keys_of(FAULTS).1).await;
+        watch
+            .until("one team of four", Duration::from_secs(60), |m| {
+                all_one_team(m, 4) && m.values().all(|t| t.time >= 2.0)
+            })
+            .await;
+        fault(&endpoint, &["partition", "0,1", "2,3"]);
+        let split = watch
+            .until("split into {0,1} and {2,3}", Duration::from_secs(30), |m| {
+                m.len() == 4
+                    && [0, 1].iter().all(|a| m[a].members == vec![0, 1])
+                    && [2, 3].iter().all(|a| m[a].members == vec![2, 3])
+                    && m[&0].team == m[&1].team
+                    && m[&2].team == m[&3].team
+                    && m[&0].team != m[&2].team
+            })
+            .await;
+        // The heal is in force once the command returns: measure from the latest clock
+        // time seen then, not from the split.
+        fault(&endpoint, &["heal"]);
+        let healed_at = watch.latest.values().map(|t| t.time).fold(0.0, f64::max);
+        let merged = watch
+            .until("merged again after heal", Duration::from_secs(30), |m| {
+                all_one_team(m, 4)
+            })
+            .await;
+        let took = merged.time - healed_at;
+        eprintln!(
+            "split seen at t = {:.2} s, healed by {healed_at:.2} s, merged at {:.2} s",
+            split.time, merged.time
+        );
+        // A few iterations (f_f = 1 Hz): a merge is proposed in one iteration and takes
+        // effect two later.
+        assert!(took <= 6.0, "merge took {took:.2} s of simulated time");
+        s.close().await.unwrap();
+    });
+    let m = assert_clean_finish(&mut guard, &report, Duration::from_secs(120));
+    let run = &m["runs"][0];
+    // The split by connectivity is reported as a separation of the team of four, the
+    // heal as a merge.
+    assert!(run["separations"].as_u64().unwrap() >= 1, "{run}");
+    assert!(run["max_teams"].as_u64().unwrap() >= 2, "{run}");
+    assert!(run["merges"].as_u64().unwrap() >= 1, "{run}");
+    assert_eq!(run["final_teams"], 1, "{run}");
+    assert_eq!(run["success"], true, "{run}");
+    let relay = &m["zenoh"][0]["emulator"]["relay"];
+    assert_eq!(relay["faults_applied"], 2, "{relay}");
+    assert!(
+        m["zenoh"][0]["emulator"]["radio"]["lost_partition"]
+            .as_u64()
+            .unwrap()
+            > 0
+    );
+}
+
+#[test]
+fn a_killed_agent_is_dropped_and_rejoins_by_merging_when_restarted() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let report = tempdir("kill");
+    let mut guard = Guard::default();
+    guard.spawn(&mut zenoh_cmd_of(FAULTS, 0, 1.0, &report));
+    let procs = processes(&report, "00-gdofcr", Duration::from_secs(60));
+    let endpoint = procs["endpoint"].as_str().unwrap().to_string();
+    let victim = procs["pids"]["agent-3"].as_u64().unwrap();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let s = observer(&endpoint).await;
+        let keys = keys_of(FAULTS).1;
+        let alive = s
+            .liveliness()
+            .declare_subscriber(keys.alive(3))
+            .await
+            .expect("liveliness subscriber");
+        let mut watch = Watch::new_on(&s, &keys).await;
+        watch
+            .until("one team of four in flight", Duration::from_secs(60), |m| {
+                all_one_team(m, 4) && m.values().all(|t| t.time >= 1.0)
+            })
+            .await;
+        let status = Command::new("kill")
+            .args(["-KILL", &victim.to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let killed = Instant::now();
+        let t_kill = watch.latest.values().map(|t| t.time).fold(0.0, f64::max);
+        // The lease (1 s in loopback.json5) ends the token.
+        tokio::time::timeout(Duration::from_secs(10), async {
+            while alive.recv_async().await.expect("liveliness").kind()
+                != zenoh::sample::SampleKind::Delete
+            {}
+        })
+        .await
+        .expect("the token of agent 3 disappears");
+        let lease = killed.elapsed();
+        eprintln!("token of agent 3 gone after {lease:?}");
+        assert!(lease <= Duration::from_secs(3), "{lease:?}");
+        let smaller = watch
+            .until(
+                "a team of three without agent 3",
+                Duration::from_secs(30),
+                |m| {
+                    [0, 1, 2].iter().all(|a| m[a].members == vec![0, 1, 2])
+                        && m[&0].team == m[&1].team
+                        && m[&1].team == m[&2].team
+                },
+            )
+            .await;
+        eprintln!(
+            "team of three at t = {:.2} s, {:.2} s after the kill",
+            smaller.time,
+            smaller.time - t_kill
+        );
+        // Within two iterations: the views drop the silent member at once, the team is
+        // renamed at the next epoch boundary.
+        assert!(smaller.time - t_kill <= 3.0, "{}", smaller.time - t_kill);
+        let restarted = Command::new(peer_binary("swarm-agent"))
+            .current_dir(repo())
+            .args(["--id", "3", "--variant", "0", "--scenario", FAULTS])
+            .args(["--zenoh-config", "configs/zenoh/loopback.json5"])
+            .args(["--emulated", "--rejoin", "--connect", &endpoint])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("restart agent 3");
+        guard.0.push(restarted);
+        let rejoined = watch
+            .until("agent 3 merged back", Duration::from_secs(40), |m| {
+                all_one_team(m, 4) && m[&3].time > smaller.time && m[&0].team != smaller.team
+            })
+            .await;
+        eprintln!("one team of four again at t = {:.2} s", rejoined.time);
+        s.close().await.unwrap();
+    });
+    let m = assert_clean_finish(&mut guard, &report, Duration::from_secs(120));
+    let run = &m["runs"][0];
+    assert!(run["separations"].as_u64().unwrap() >= 1, "{run}");
+    assert!(run["merges"].as_u64().unwrap() >= 1, "{run}");
+    assert_eq!(run["final_teams"], 1, "{run}");
+    let z = &m["zenoh"][0];
+    assert_eq!(z["agents"]["3"]["incarnations"], 2, "{}", z["agents"]["3"]);
+    assert!(
+        z["exited_early"].get("agent-3").is_some(),
+        "{}",
+        z["exited_early"]
+    );
 }
