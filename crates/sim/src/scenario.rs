@@ -661,6 +661,28 @@ impl Scenario {
         for (i, o) in sw.start_offsets.iter().enumerate() {
             vec3(&format!("scenario.sweep.start_offsets[{i}]"), o)?;
         }
+        // The workspace bounds the robots' bodies like an obstacle (2-4): a start outside
+        // it leaves that robot without a region at the first iteration.
+        if let Some(w) = &self.workspace {
+            let half = Vec3::new(r.radius, r.radius, r.half_height);
+            for (j, o) in sw.start_offsets.iter().enumerate() {
+                for (i, a) in self.agents.iter().enumerate() {
+                    let p = a.position + o;
+                    let inside =
+                        (0..3).all(|k| p[k] - half[k] >= w.min[k] && p[k] + half[k] <= w.max[k]);
+                    if !inside {
+                        return Err(bad(
+                            format!("scenario.agents[{i}].position"),
+                            format!(
+                                "with start offset {j} the body of agent {} at [{}, {}, {}] \
+                                 is not inside the workspace",
+                                a.id, p.x, p.y, p.z
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
         if sw.methods.is_empty() {
             return Err(bad("scenario.sweep.methods", "at least one method"));
         }

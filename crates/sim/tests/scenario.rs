@@ -247,3 +247,24 @@ motion = { kind = "waypoints", points = [[0.0, [0.0, 0.0, 0.0]], [10.0, [0.0, -4
     let p = s.teams[0].reference.position_at(0.0);
     assert!((p - geom::Vec3::new(14.0, 8.0, 6.0)).norm() < 1e-12);
 }
+
+#[test]
+fn a_start_with_a_body_outside_the_workspace_is_refused_by_agent() {
+    let ws = "[workspace]\nmin = [-1.0, -1.0, 0.0]\nmax = [5.0, 5.0, 3.0]\n";
+    // Inside with room for the body (radius 0.25, half height 0.1).
+    Scenario::from_toml_str(&format!("{MINIMAL}{ws}")).expect("inside");
+    // Agent 1's centre is inside, its body is not: 0.05 m above the floor, less than
+    // the half height.
+    let low = MINIMAL.replace("position = [0.0, 1.0, 1.0]", "position = [0.0, 1.0, 0.05]");
+    assert_eq!(
+        invalid_key(&format!("{low}{ws}")),
+        "scenario.agents[1].position"
+    );
+    // A sweep offset that moves agent 2 past the wall is refused too.
+    let sweep = "[sweep]\nstart_offsets = [[0.0, 0.0, 0.0], [0.0, 2.9, 0.0]]\n";
+    let e = err(&format!("{MINIMAL}{ws}{sweep}"));
+    assert!(
+        e.contains("scenario.agents[2].position") && e.contains("offset 1"),
+        "{e}"
+    );
+}

@@ -173,3 +173,28 @@ fn original_method_success_rate_is_reported_beside_the_thesis() {
         );
     }
 }
+
+#[test]
+fn sixteen_split_eight_and_eight_around_the_obstacle_and_merge_into_one_team_again() {
+    // 5-1-2: the 4x4x1 team splits into two teams of eight that pass the obstacle on
+    // either side, merges back into one team of sixteen and reaches the reference.
+    let s = scenario("sixteen-static.toml");
+    let run = run_scenario(&s, 0, s.seed).expect("run");
+    let m = &run.metrics;
+    assert!(m.success, "{m:?}");
+    assert_eq!(m.collisions.robot_robot + m.collisions.robot_obstacle, 0);
+    let split = first_split(&run).expect("the team of sixteen splits");
+    let mut sizes: Vec<usize> = split.teams.iter().map(|g| g.len()).collect();
+    sizes.sort_unstable();
+    assert_eq!(sizes, vec![8, 8], "{:?}", split.teams);
+    // The halves are the two sides across the direction of flight (y), whole columns
+    // of the square: ids 0..16 run along y fastest.
+    for g in &split.teams {
+        let low = g.iter().all(|a| a % 4 < 2);
+        let high = g.iter().all(|a| a % 4 >= 2);
+        assert!(low || high, "{g:?}");
+    }
+    // "The computed avoidance actions of the robots within one team coincide."
+    assert!(grouped_by_action(&split), "{:?}", split.actions);
+    assert!(m.merges >= 1 && m.final_teams == 1, "{m:?}");
+}
