@@ -1133,6 +1133,12 @@ impl Agent {
             ) else {
                 continue;
             };
+            // A member without any region (its own position is not obstacle-free) has
+            // no place in a formation; it holds, and the others form without it
+            // instead of holding with it.
+            if goal.is_none() && original.is_none() {
+                continue;
+            }
             states.push(Member {
                 id: j,
                 position: Vec3::from(*position),

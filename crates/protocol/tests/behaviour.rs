@@ -433,3 +433,31 @@ fn floods_run_at_the_speed_of_the_radio_and_fall_back_on_deadlines() {
         assert!(d <= 6.0 * hop + 1e-6, "agent {}: {d} s", n.id);
     }
 }
+
+#[test]
+fn a_member_without_a_region_holds_and_the_others_fly_on() {
+    // Agent 3 starts inside a box (it has no obstacle-free region at all); agents 1 and
+    // 2 form a team of two without it and leave.
+    let team = [1, 2, 3];
+    let pos: Vec<_> = (1..=3)
+        .map(|i| (i, [2.0, 6.0 + i as f64, 6.0], &team[..]))
+        .collect();
+    let mut w = world(&pos, &fixed(12.0, 8.0, 6.0), Radio::ideal(3.0), 8, |_| {});
+    w.speed = 1.0;
+    w.obstacles
+        .push(cuboid(1, [1.5, 8.5, 5.5], [2.5, 9.5, 6.5]));
+    w.run_until(4.0, |w| w.check_no_agent_in_two_teams().unwrap());
+    let start = |id: AgentId| Vec3::new(2.0, 6.0 + id as f64, 6.0);
+    for id in [1, 2] {
+        let moved = (w.node(id).position - start(id)).norm();
+        assert!(moved > 2.0, "agent {id} moved only {moved} m");
+    }
+    assert!(
+        (w.node(3).position - start(3)).norm() < 1e-9,
+        "agent 3 holds inside the box"
+    );
+    assert!(
+        w.events(|e| matches!(e, Event::RegionInfeasible { .. }))
+            .all(|l| l.agent == 3)
+    );
+}
