@@ -247,7 +247,11 @@ pub struct Agent {
     tilde_i: HPolytope<4>,
     tilde_j: HPolytope<4>,
     formation: FormationStep,
+    /// Buffers of the round's envelope, kept between rounds.
     digest_buf: Vec<DigestEntry>,
+    items_buf: Vec<Item>,
+    members_buf: Vec<AgentId>,
+    known_buf: Vec<(TeamId, u64)>,
     outputs: VecDeque<Output>,
     stats: AgentStats,
 }
@@ -359,6 +363,9 @@ impl Agent {
             tilde_j: HPolytope::new(),
             formation,
             digest_buf: Vec::new(),
+            items_buf: Vec::new(),
+            members_buf: Vec::new(),
+            known_buf: Vec::new(),
             outputs: VecDeque::new(),
             stats: AgentStats::default(),
             config,
@@ -1380,9 +1387,10 @@ impl Agent {
         // agents heard within the timeout, not every sender id ever seen.
         self.heard.retain(|_, h| fresh(h));
         // At most as many as a receiver accepts (the lowest ids).
-        let list: Vec<AgentId> = self.heard.keys().copied().take(wire::limits::IDS).collect();
-        if list != self.my_neighbours {
-            self.my_neighbours = list.clone();
+        let heard_ids = self.heard.keys().copied().take(wire::limits::IDS);
+        if !heard_ids.clone().eq(self.my_neighbours.iter().copied()) {
+            let list: Vec<AgentId> = heard_ids.collect();
+            self.my_neighbours.clone_from(&list);
             self.store.offer(Item::Neighbours {
                 agent: me,
                 version: g,
@@ -1395,7 +1403,8 @@ impl Agent {
             members.binary_search(a).is_ok()
                 || next_members.is_some_and(|m| m.binary_search(a).is_ok())
         };
-        let mut items = Vec::new();
+        let mut items = std::mem::take(&mut self.items_buf);
+        items.clear();
         self.store.take_outgoing(
             g,
             self.config.tuning.max_items_per_message,
@@ -1434,12 +1443,16 @@ impl Agent {
             })
             .into_iter()
             .collect();
-        let known_summaries: Vec<(TeamId, u64)> = self
-            .summaries
-            .values()
-            .map(|s| (s.team, s.epoch))
-            .take(wire::limits::KNOWN_SUMMARIES)
-            .collect();
+        let mut known_summaries = std::mem::take(&mut self.known_buf);
+        known_summaries.clear();
+        known_summaries.extend(
+            self.summaries
+                .values()
+                .map(|s| (s.team, s.epoch))
+                .take(wire::limits::KNOWN_SUMMARIES),
+        );
+        let mut members = std::mem::take(&mut self.members_buf);
+        members.clone_from(&self.view);
         let mut env = Envelope {
             version: wire::FORMAT_VERSION,
             swarm: self.config.swarm_id,
@@ -1449,7 +1462,7 @@ impl Agent {
             round: u16::try_from(s.round).unwrap_or(u16::MAX),
             body: Body {
                 announce: Announce {
-                    members: self.view.clone(),
+                    members,
                     next_team: self.next.as_ref().map(|n| n.team.id),
                     known_summaries,
                 },
@@ -1478,6 +1491,9 @@ impl Agent {
             }
         };
         self.digest_buf = std::mem::take(&mut env.body.digest);
+        self.items_buf = std::mem::take(&mut env.body.items);
+        self.members_buf = std::mem::take(&mut env.body.announce.members);
+        self.known_buf = std::mem::take(&mut env.body.announce.known_summaries);
         if let Some(bytes) = bytes {
             self.stats.messages_sent += 1;
             self.stats.bytes_sent += bytes.len() as u64;
