@@ -15,7 +15,8 @@
 //!
 //! `DIR/metrics.json` holds the same `runs` and `summary` as the embedded mode, plus
 //! `zenoh`: per run the wall time, the relay latency of the radio (from an agent's
-//! `radio/<a>/out` to a receiver's `radio/<b>/in`, as seen by this peer), each agent's
+//! `radio/<a>/out` to a receiver's `radio/<b>/in`, as seen by this peer: both stamped on
+//! arrival in Zenoh's receiving thread, `HopTimer`), each agent's
 //! bytes and messages per iteration and drop counters, the emulator's counters, how late
 //! the world's steps were against their wall schedule (`world_lateness_ms`; the run kept
 //! real time when the 99th percentile stays below one motion step) and the CPU time of
@@ -29,6 +30,7 @@ use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::hash::{DefaultHasher, Hash, Hasher};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow, bail};
@@ -626,9 +628,41 @@ struct Driven {
 struct Collected {
     telemetry: Vec<Telemetry>,
     telemetry_malformed: u64,
-    /// Hash of (sender, payload) of recent `out` samples and when they were seen.
-    outs: HashMap<u64, Instant>,
     hop_latency_ms: Vec<f64>,
+}
+
+/// The radio's hop latency as this peer sees it: every `radio/<a>/out` and `radio/<b>/in`
+/// sample is stamped on arrival, in Zenoh's receiving thread (a callback subscriber), so
+/// that a burst queued behind this peer's own work does not count as latency.
+#[derive(Default)]
+struct HopTimer {
+    /// Hash of the payload (the envelope names its sender) of recent `out` samples and
+    /// when they arrived.
+    outs: HashMap<u64, Instant>,
+    latency_ms: Vec<f64>,
+}
+
+impl HopTimer {
+    fn on_out(&mut self, payload: &[u8], at: Instant) {
+        self.outs.insert(payload_hash(payload), at);
+    }
+
+    fn on_in(&mut self, payload: &[u8], at: Instant) {
+        if let Some(sent) = self.outs.get(&payload_hash(payload)) {
+            self.latency_ms
+                .push(at.saturating_duration_since(*sent).as_secs_f64() * 1e3);
+        }
+    }
+
+    /// Forgets the `out` samples that arrived before `before`.
+    fn prune(&mut self, before: Instant) {
+        self.outs.retain(|_, at| *at >= before);
+    }
+}
+
+/// Locks the hop timer, also after a panic in a callback (its data stays usable).
+fn lock(timer: &Mutex<HopTimer>) -> std::sync::MutexGuard<'_, HopTimer> {
+    timer.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 fn payload_hash(bytes: &[u8]) -> u64 {
@@ -818,12 +852,17 @@ impl VariantRun<'_> {
             .declare_subscriber(keys.telemetry_all())
             .await
             .map_err(zerr(keys.telemetry_all()))?;
-        let outs = session
+        let hops = Arc::new(Mutex::new(HopTimer::default()));
+        let timer = Arc::clone(&hops);
+        let _outs = session
             .declare_subscriber(keys.radio_out_all())
+            .callback(move |s| lock(&timer).on_out(&s.payload().to_bytes(), Instant::now()))
             .await
             .map_err(zerr(keys.radio_out_all()))?;
-        let ins = session
+        let timer = Arc::clone(&hops);
+        let _ins = session
             .declare_subscriber(keys.radio_in_all())
+            .callback(move |s| lock(&timer).on_in(&s.payload().to_bytes(), Instant::now()))
             .await
             .map_err(zerr(keys.radio_in_all()))?;
         let clock = session
@@ -919,16 +958,6 @@ impl VariantRun<'_> {
                         Err(_) => collected.telemetry_malformed += 1,
                     }
                 }
-                Ok(s) = outs.recv_async() => {
-                    let h = payload_hash(&s.payload().to_bytes());
-                    collected.outs.insert(h, Instant::now());
-                }
-                Ok(s) = ins.recv_async() => {
-                    let h = payload_hash(&s.payload().to_bytes());
-                    if let Some(at) = collected.outs.get(&h) {
-                        collected.hop_latency_ms.push(at.elapsed().as_secs_f64() * 1e3);
-                    }
-                }
                 Ok(_) = clock.recv_async(), if first_clock.is_none() => {
                     first_clock = Some(Instant::now());
                     cpu_at_clock = readings(children);
@@ -940,8 +969,7 @@ impl VariantRun<'_> {
                     if Instant::now() > deadline {
                         bail!("the world did not finish within {:?}", deadline - Instant::now());
                     }
-                    let old = Instant::now() - Duration::from_secs(5);
-                    collected.outs.retain(|_, at| *at > old);
+                    lock(&hops).prune(Instant::now() - Duration::from_secs(5));
                 }
             }
         };
@@ -960,6 +988,7 @@ impl VariantRun<'_> {
                 collected.telemetry.push(t);
             }
         }
+        collected.hop_latency_ms = std::mem::take(&mut lock(&hops).latency_ms);
         let emulator = query_counters(session, keys).await;
         Ok(Driven {
             collected,
@@ -1294,6 +1323,25 @@ mod tests {
         let r = cpu_report(2, 0.0, 0.0, &[], &BTreeMap::new(), &BTreeMap::new());
         assert_eq!((r.total_cores, r.clock_cores), (0.0, 0.0));
         assert!(r.processes.is_empty() && r.unread.is_empty());
+    }
+
+    #[test]
+    fn hops_are_timed_from_the_out_sample_of_the_same_payload() {
+        let t0 = Instant::now();
+        let ms = |x: u64| t0 + Duration::from_millis(x);
+        let mut h = HopTimer::default();
+        h.on_out(b"a", ms(0));
+        h.on_out(b"b", ms(1));
+        h.on_in(b"a", ms(2));
+        h.on_in(b"b", ms(4));
+        h.on_in(b"a", ms(5));
+        // Never seen going out: not a hop.
+        h.on_in(b"c", ms(5));
+        assert_eq!(h.latency_ms, vec![2.0, 3.0, 5.0]);
+        h.prune(ms(1));
+        h.on_in(b"a", ms(6));
+        h.on_in(b"b", ms(6));
+        assert_eq!(h.latency_ms, vec![2.0, 3.0, 5.0, 5.0]);
     }
 
     #[test]
