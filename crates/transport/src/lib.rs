@@ -24,6 +24,21 @@ pub use driver::{ClockSource, Driver, DriverConfig, DriverError, DriverStats, Ra
 pub use scenario::{AgentSetup, SetupError, agent_setup};
 pub use session::{SessionError, SessionOverrides};
 
+/// Logs of a peer binary to standard error, filtered by `RUST_LOG` (default: info, and
+/// Zenoh's own at warn).
+pub fn init_logging() {
+    use std::io::IsTerminal;
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        // Plain text when the log goes to a file (`swarm run --zenoh` keeps them).
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .init();
+}
+
 /// Resolves on Ctrl-C (SIGINT) or SIGTERM: how every peer binary and `swarm run --zenoh`
 /// learn that they should close their Zenoh session and stop.
 pub async fn shutdown_signal() {

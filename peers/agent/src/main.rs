@@ -65,13 +65,7 @@ enum ClockArg {
 
 #[tokio::main(flavor = "multi_thread")]
 async fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
-        )
-        .init();
+    transport::init_logging();
     let args = Args::parse();
 
     let text = std::fs::read_to_string(&args.scenario)

@@ -45,6 +45,7 @@ struct Cli {
 
 #[tokio::main(flavor = "multi_thread")]
 async fn main() -> anyhow::Result<()> {
+    transport::init_logging();
     let cli = Cli::parse();
     let text = std::fs::read_to_string(&cli.scenario)
         .with_context(|| format!("reading {}", cli.scenario.display()))?;

@@ -36,6 +36,9 @@ struct Cli {
     /// Simulated seconds per wall second.
     #[arg(long, default_value_t = 1.0)]
     time_scale: f64,
+    /// Poses per second (simulated time); the scenario's planner rate by default.
+    #[arg(long)]
+    pose_rate: Option<f64>,
     /// Simulated time to run (s) instead of the scenario's duration.
     #[arg(long)]
     duration: Option<f64>,
@@ -61,6 +64,7 @@ struct Cli {
 
 #[tokio::main(flavor = "multi_thread")]
 async fn main() -> anyhow::Result<()> {
+    transport::init_logging();
     let cli = Cli::parse();
     let text = std::fs::read_to_string(&cli.scenario)
         .with_context(|| format!("reading {}", cli.scenario.display()))?;
@@ -74,6 +78,7 @@ async fn main() -> anyhow::Result<()> {
             seed,
             time_scale: cli.time_scale,
             duration: cli.duration,
+            pose_rate: cli.pose_rate,
             swarm_id: cli.swarm_id,
         },
     )?;
