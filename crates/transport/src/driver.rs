@@ -640,12 +640,14 @@ impl State {
             .poses
             .values()
             .filter(|k| now - k.pose.time <= self.config.pose_timeout)
-            .filter(|k| (k.pose.position - me.position).norm() <= params.neighbour_distance)
             .map(|k| Neighbour {
-                position: k.pose.position,
+                // Poses come at the planner rate, and a neighbour's pose of this instant
+                // may still be on its way: where it is now, by its last velocity.
+                position: k.pose.position + k.pose.velocity * (now - k.pose.time).max(0.0),
                 velocity: k.pose.velocity,
                 radius: params.radius,
             })
+            .filter(|n| (n.position - me.position).norm() <= params.neighbour_distance)
             .collect();
         let obstacles: Vec<PlannerObstacle<'_>> = self
             .sensed

@@ -2,7 +2,7 @@
 //!
 //! In emulated mode every agent publishes its broadcasts on `radio/<id>/out` and listens
 //! only on `radio/<id>/in`. The relay subscribes to every `out`, to the true poses
-//! (`world/pose/*`) and to the simulator's clock (`world/clock`), runs each broadcast
+//! (`world/pose/*`, extrapolated with their velocities between two poses) and to the simulator's clock (`world/clock`), runs each broadcast
 //! through the same [`net_emulator::Radio`] the in-process simulator uses (range on the
 //! true positions, latency, loss, duplication, bandwidth, partitions, crashes, the
 //! scenario's fault timeline) and publishes every delivery on the receiver's `in` at its

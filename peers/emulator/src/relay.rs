@@ -142,6 +142,17 @@ impl TimeBase {
     }
 }
 
+/// Poses are older than the relay's time by up to one pose period (the world sends them
+/// at the planner rate): a drone's position at `now` is extrapolated with its velocity, at
+/// most this long (s) ahead, so that a stale pose is not flown off to infinity.
+const MAX_EXTRAPOLATION: f64 = 0.5;
+
+/// The position of the drone of `pose` at time `now`.
+fn position_at(pose: &Pose, now: f64) -> Vec3 {
+    let ahead = (now - pose.time).clamp(0.0, MAX_EXTRAPOLATION);
+    pose.position + pose.velocity * ahead
+}
+
 /// The radio model with the world it needs: true positions and the time base. Sans-IO:
 /// [`Relay::run`] does the Zenoh side.
 #[derive(Debug)]
@@ -150,7 +161,8 @@ pub struct Relay {
     swarm_id: u32,
     radio: Radio,
     time: TimeBase,
-    positions: BTreeMap<NodeId, Vec3>,
+    /// The latest pose of every drone: its time, position and velocity.
+    poses: BTreeMap<NodeId, Pose>,
     counters: RelayCounters,
     /// Scratch: the positions of the current broadcast.
     scratch: Vec<(NodeId, Vec3)>,
@@ -164,7 +176,7 @@ impl Relay {
             swarm_id: config.swarm_id,
             radio,
             time: TimeBase::default(),
-            positions: BTreeMap::new(),
+            poses: BTreeMap::new(),
             counters: RelayCounters::default(),
             scratch: Vec::new(),
         })
@@ -205,7 +217,7 @@ impl Relay {
         };
         match messages::decode::<Pose>(bytes).and_then(|p| p.check().map(|()| p)) {
             Ok(pose) => {
-                self.positions.insert(agent, pose.position);
+                self.poses.insert(agent, pose);
             }
             Err(e) => {
                 self.counters.bad_pose += 1;
@@ -249,8 +261,11 @@ impl Relay {
             }
         }
         self.scratch.clear();
-        self.scratch
-            .extend(self.positions.iter().map(|(&id, &p)| (id, p)));
+        self.scratch.extend(
+            self.poses
+                .iter()
+                .map(|(&id, pose)| (id, position_at(pose, now))),
+        );
         self.radio.broadcast(now, agent, bytes, &self.scratch);
         self.counters.relayed += 1;
     }
@@ -457,6 +472,23 @@ mod tests {
             fault_of(&FaultCommand::Crash { agent: 3 }),
             Ok(Fault::Crash { node: 3 })
         );
+    }
+
+    #[test]
+    fn positions_between_poses_follow_the_velocity_for_a_bounded_time() {
+        let pose = Pose {
+            time: 2.0,
+            position: Vec3::new(1.0, 2.0, 3.0),
+            velocity: Vec3::new(2.0, 0.0, -1.0),
+        };
+        assert_eq!(position_at(&pose, 2.0), pose.position);
+        let p = position_at(&pose, 2.1);
+        assert!((p - Vec3::new(1.2, 2.0, 2.9)).norm() < 1e-12, "{p:?}");
+        // A pose from the future (clock skew) is taken as it is; a stale one is not
+        // extrapolated beyond the bound.
+        assert_eq!(position_at(&pose, 1.5), pose.position);
+        let far = position_at(&pose, 100.0);
+        assert!((far - Vec3::new(2.0, 2.0, 2.5)).norm() < 1e-12, "{far:?}");
     }
 
     #[test]

@@ -11,10 +11,10 @@
 //! 2. the motion model ([`sim::motion::PointMass`]) integrates every drone over `dt`;
 //! 3. collisions are counted as the embedded simulation counts them (entries into
 //!    collision, per pair, with the exact cylinders);
-//! 4. it publishes `world/clock` and `world/pose/<id>` of every drone every step, and at
-//!    the planner rate, before the pose, `world/sensed/<id>` (the obstacles within
-//!    `r_B`, `sim::world::World::sense`); samples of every drone are kept at the trace
-//!    rate.
+//! 4. it publishes `world/clock` every step, `world/pose/<id>` of every drone at the pose
+//!    rate (the planner rate by default, [`WorldConfig::pose_rate`]), and at the planner
+//!    rate, before the pose, `world/sensed/<id>` (the obstacles within `r_B`,
+//!    `sim::world::World::sense`); samples of every drone are kept at the trace rate.
 //!
 //! The step counter drives time, not the wall clock: a late step is caught up (several
 //! steps in a row), so simulated time stays `k dt` and the motion is the same however the
@@ -57,6 +57,11 @@ pub struct WorldConfig {
     pub duration: Option<f64>,
     /// Swarm id of the keys instead of the scenario's.
     pub swarm_id: Option<u32>,
+    /// Poses per second of simulated time; the planner rate by default, which is all an
+    /// agent reads (it observes and plans at that rate; the emulator extrapolates the
+    /// positions between poses with their velocities). Every pose of every drone goes
+    /// to every agent, so this rate is most of a large swarm's traffic.
+    pub pose_rate: Option<f64>,
 }
 
 #[derive(Debug, Error)]
@@ -69,6 +74,8 @@ pub enum WorldError {
     NoSuchVariant { variant: usize, count: usize },
     #[error("time scale {0} must be finite and positive")]
     TimeScale(f64),
+    #[error("pose rate {0} Hz must be finite and positive")]
+    PoseRate(f64),
     #[error("duration {0} must be finite and not negative")]
     Duration(f64),
     #[error("declaring {key}: {reason}")]
@@ -164,6 +171,8 @@ pub struct WorldPeer {
     dt: f64,
     steps: u64,
     planner_every: u64,
+    /// Poses go out every this many steps (see [`WorldConfig::pose_rate`]).
+    pose_every: u64,
     trace_every: u64,
     min_norm: MinNormWorkspace<3>,
     collision_ws: CollisionWorkspace,
@@ -191,6 +200,11 @@ impl WorldPeer {
         scenario.validate()?;
         if !(config.time_scale.is_finite() && config.time_scale > 0.0) {
             return Err(WorldError::TimeScale(config.time_scale));
+        }
+        if let Some(r) = config.pose_rate
+            && !(r.is_finite() && r > 0.0)
+        {
+            return Err(WorldError::PoseRate(r));
         }
         let variants = scenario.variants();
         let variant = *variants
@@ -232,6 +246,7 @@ impl WorldPeer {
             dt,
             steps: (duration / dt).round() as u64,
             planner_every: steps_per_period(scenario.planner.rate, dt),
+            pose_every: steps_per_period(config.pose_rate.unwrap_or(scenario.planner.rate), dt),
             trace_every: steps_per_period(scenario.simulation.trace_rate, dt),
             min_norm: MinNormWorkspace::default(),
             collision_ws: CollisionWorkspace::default(),
@@ -481,6 +496,9 @@ impl WorldPeer {
             warn!(error = %e, "publishing the clock");
         }
         let with_sensed = self.step.is_multiple_of(self.planner_every);
+        if !with_sensed && !self.step.is_multiple_of(self.pose_every) {
+            return;
+        }
         let r_b = self.scenario.method.r_b;
         for (i, d) in self.drones.iter().enumerate() {
             let s = d.body.state();

@@ -66,6 +66,7 @@ async fn publishes_clock_poses_and_sensed_and_flies_by_setpoints() {
             time_scale: 1.0,
             duration: Some(60.0),
             swarm_id: Some(swarm),
+            pose_rate: None,
         },
     )
     .expect("world");
