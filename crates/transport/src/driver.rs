@@ -327,6 +327,9 @@ impl ClockState {
 
 /// Shared-clock seconds a planner step waits for the own pose of its instant.
 const POSE_WAIT: f64 = 0.05;
+/// Radio messages held back while a planner step waits, at most (beyond: dropped and
+/// counted; a round's messages of a large team fit many times).
+const MAX_HELD_RADIO: usize = 4096;
 /// Clock times this close count as equal (float noise of `k * period`).
 const TIME_TOL: f64 = 1e-9;
 
@@ -355,6 +358,8 @@ struct State {
     wakes: BTreeSet<u64>,
     next_plan: Option<Time>,
     own_pose: Option<Pose>,
+    /// Radio messages that arrived while the planner step was waiting for its poses.
+    held_radio: Vec<Vec<u8>>,
     sensed: Option<(Sensed, Vec<ConvexPolytope3>)>,
     poses: BTreeMap<AgentId, Known>,
     target: Option<Target>,
@@ -385,6 +390,7 @@ impl State {
             wakes: BTreeSet::new(),
             next_plan: None,
             own_pose: None,
+            held_radio: Vec::new(),
             sensed: None,
             poses: BTreeMap::new(),
             target: None,
@@ -481,8 +487,28 @@ impl State {
         };
         let bytes = sample.payload().to_bytes();
         self.stats.messages_in += 1;
+        // A planner step past due waits for its poses (see `on_time`): a neighbour's
+        // message must not start the agent's epoch on the observation before it.
+        if self.next_plan.is_some_and(|at| at <= now) {
+            if self.held_radio.len() < MAX_HELD_RADIO {
+                self.held_radio.push(bytes.into_owned());
+            } else {
+                self.drop_input("radio", "held_overflow");
+            }
+            return;
+        }
         self.handle(now, Input::Message { now, bytes: &bytes })
             .await;
+    }
+
+    /// The radio messages held back by a waiting planner step, in arrival order.
+    async fn release_radio(&mut self, now: Time) {
+        let held = std::mem::take(&mut self.held_radio);
+        for bytes in &held {
+            self.handle(now, Input::Message { now, bytes }).await;
+        }
+        self.held_radio = held;
+        self.held_radio.clear();
     }
 
     fn on_pose(&mut self, sample: &Sample) {
@@ -554,8 +580,9 @@ impl State {
     ///
     /// Planner steps fall on multiples of the planner period of the shared clock, so
     /// that every agent observes at the same instants, the epoch starts among them, as
-    /// in the embedded simulator. On the world's clock a step waits for the own pose of
-    /// its instant (at most [`POSE_WAIT`] of the clock), and wake-ups at or after it
+    /// in the embedded simulator. On the world's clock a step waits for the poses of its
+    /// instant, its own and its neighbours' (at most [`POSE_WAIT`] of the clock), so
+    /// that the planner sees the world the embedded simulator's would, and wake-ups at or after it
     /// wait for the step: an iteration starts from the observation of its own instant,
     /// not from one a planner period old.
     async fn on_time(&mut self) {
@@ -564,17 +591,26 @@ impl State {
         };
         let period = 1.0 / self.config.planner_rate;
         if !self.started {
+            // The first planner step is the instant just passed (if its poses are still
+            // to come) or the next one; the agent starts with its observation, as in the
+            // embedded simulator, not with an epoch begun blind.
             self.started = true;
-            self.next_plan = Some(next_multiple(now, period));
+            self.next_plan = Some(next_multiple(now - POSE_WAIT, period));
             debug!(now, "clock known: starting");
-            self.stats.ticks += 1;
-            self.handle(now, Input::Tick { now }).await;
         }
         let mut hold = f64::INFINITY;
         if let Some(at) = self.next_plan
             && at <= now
         {
-            let pose_in = self.own_pose.is_some_and(|p| p.time >= at - TIME_TOL);
+            // The world of this instant: the own pose and every neighbour's still heard
+            // of (the world sends them all at once; a pose a timeout old is gone).
+            let timeout = self.config.pose_timeout;
+            let pose_in = self.own_pose.is_some_and(|p| p.time >= at - TIME_TOL)
+                && self
+                    .poses
+                    .values()
+                    .filter(|k| at - k.pose.time <= timeout)
+                    .all(|k| k.pose.time >= at - TIME_TOL);
             let waited = self.config.clock == ClockSource::System || now >= at + POSE_WAIT;
             if pose_in || waited {
                 let next = at + period;
@@ -584,6 +620,7 @@ impl State {
                     next
                 });
                 self.plan_step(now).await;
+                self.release_radio(now).await;
             } else {
                 hold = at;
             }
