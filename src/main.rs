@@ -66,6 +66,10 @@ enum Command {
         /// measure the overlay's own hop latency.
         #[arg(long, requires = "zenoh", allow_negative_numbers = true)]
         radio_latency: Option<f64>,
+        /// With --zenoh: poses per second instead of every motion step; the planner rate
+        /// suffices for the agents and saves most of a large swarm's traffic.
+        #[arg(long, requires = "zenoh", allow_negative_numbers = true)]
+        pose_rate: Option<f64>,
     },
     /// One live fault for the radio emulator of a running swarm (partition, heal, loss, crash, restart).
     Fault(cmd::fault::FaultArgs),
@@ -93,6 +97,7 @@ fn main() -> ExitCode {
             time_scale,
             zenoh_config,
             radio_latency,
+            pose_rate,
         } => cmd::zenoh_run::run(&cmd::zenoh_run::ZenohRunArgs {
             scenario,
             report,
@@ -101,6 +106,7 @@ fn main() -> ExitCode {
             time_scale,
             zenoh_config,
             radio_latency,
+            pose_rate,
         }),
         Command::Run {
             scenario,

@@ -54,6 +54,8 @@ pub struct ZenohRunArgs {
     pub zenoh_config: PathBuf,
     /// A fixed radio latency (s) for the emulator instead of the scenario's.
     pub radio_latency: Option<f64>,
+    /// Poses per second of the world instead of every motion step.
+    pub pose_rate: Option<f64>,
 }
 
 /// Time a child gets between SIGTERM and SIGKILL.
@@ -311,6 +313,11 @@ pub fn run(args: &ZenohRunArgs) -> anyhow::Result<()> {
         && !(s.is_finite() && s >= 0.0)
     {
         bail!("--radio-latency {s} must be a finite number of seconds, at least 0");
+    }
+    if let Some(r) = args.pose_rate
+        && !(r.is_finite() && r > 0.0)
+    {
+        bail!("--pose-rate {r} must be a positive number of poses per second");
     }
     if !args.zenoh_config.is_file() {
         bail!(
@@ -713,6 +720,13 @@ impl VariantRun<'_> {
                     .arg(&record_path)
                     .args(["--wait-agents", &agent_ids.len().to_string()])
                     .args(["--wait-timeout", &STARTUP.as_secs().to_string()])
+                    .args(
+                        self.args
+                            .pose_rate
+                            .map(|r| ["--pose-rate".to_string(), r.to_string()])
+                            .into_iter()
+                            .flatten(),
+                    )
                     .stdin(Stdio::null())
                     .stdout(Stdio::null())
                     .stderr(log("world")?),

@@ -7,12 +7,15 @@
 //!
 //! 1. each drone's command is its latest setpoint (`cmd/<id>/setpoint`) if one arrived
 //!    within [`SETPOINT_HOLD`] of simulated time, else zero: it brakes to a hover under
-//!    its acceleration limit;
+//!    its acceleration limit; at a planner instant the world first waits (at most
+//!    [`SETPOINT_WAIT`] of wall time) for the setpoints planned for that instant, so that
+//!    every drone flies its agent's plan from the step it was made for, as in the
+//!    embedded simulation, whatever the latency of the plan;
 //! 2. the motion model ([`sim::motion::PointMass`]) integrates every drone over `dt`;
 //! 3. collisions are counted as the embedded simulation counts them (entries into
 //!    collision, per pair, with the exact cylinders);
 //! 4. it publishes `world/clock` every step, `world/pose/<id>` of every drone at the pose
-//!    rate (the planner rate by default, [`WorldConfig::pose_rate`]), and at the planner
+//!    rate (every step by default, [`WorldConfig::pose_rate`]), and at the planner
 //!    rate, before the pose, `world/sensed/<id>` (the obstacles within `r_B`,
 //!    `sim::world::World::sense`); samples of every drone are kept at the trace rate.
 //!
@@ -41,10 +44,17 @@ use transport::cpu::{self, CpuTimes};
 use transport::keys::Keys;
 use transport::messages::{self, Clock, Pose, Sensed, Setpoint};
 use zenoh::Session;
-use zenoh::pubsub::Publisher;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::sample::Sample as ZenohSample;
 
 /// A setpoint older than this (simulated seconds) no longer drives its drone.
 pub const SETPOINT_HOLD: f64 = 0.5;
+
+/// Wall time the world waits at a planner instant for the setpoints planned for it
+/// ([`WorldPeer::awaits_setpoints`]); an agent that has not answered by then is flown
+/// by its previous setpoint until its new one arrives.
+pub const SETPOINT_WAIT: Duration = Duration::from_millis(50);
 
 /// How the world runs.
 #[derive(Debug, Clone)]
@@ -57,10 +67,13 @@ pub struct WorldConfig {
     pub duration: Option<f64>,
     /// Swarm id of the keys instead of the scenario's.
     pub swarm_id: Option<u32>,
-    /// Poses per second of simulated time; the planner rate by default, which is all an
-    /// agent reads (it observes and plans at that rate; the emulator extrapolates the
-    /// positions between poses with their velocities). Every pose of every drone goes
-    /// to every agent, so this rate is most of a large swarm's traffic.
+    /// Poses per second of simulated time; every motion step by default. An agent reads
+    /// them at the planner rate only (it observes and plans then), so that rate suffices
+    /// for the agents and takes most of a large swarm's traffic away (every pose of
+    /// every drone goes to every agent); the emulator then extrapolates the positions
+    /// between poses with their velocities, and its range decisions are no longer
+    /// exactly those of the embedded simulator, which uses the true positions of every
+    /// step.
     pub pose_rate: Option<f64>,
 }
 
@@ -108,6 +121,9 @@ pub struct Record {
     pub collisions: Collisions,
     pub setpoints: u64,
     pub malformed_setpoints: u64,
+    /// Planner instants at which some driven drone's setpoint had not come within
+    /// [`SETPOINT_WAIT`].
+    pub setpoint_waits_expired: u64,
     /// How late the steps of [`WorldPeer::run`] were against their wall schedule.
     pub lateness: Lateness,
     /// CPU time of this process when the clock started (none before [`WorldPeer::run`]).
@@ -156,6 +172,8 @@ struct Drone {
     body: PointMass,
     /// The latest setpoint and the simulated time it arrived.
     setpoint: Option<(Vec3, f64)>,
+    /// The time the latest setpoint was planned at (its own stamp).
+    planned_at: f64,
     commanded: bool,
 }
 
@@ -181,6 +199,7 @@ pub struct WorldPeer {
     collisions: Collisions,
     setpoints: u64,
     malformed: u64,
+    setpoint_waits_expired: u64,
     samples: Vec<Sample>,
     /// Steps done so far: the time is `step * dt`.
     step: u64,
@@ -231,6 +250,7 @@ impl WorldPeer {
                     robot.max_acceleration,
                 ),
                 setpoint: None,
+                planned_at: f64::NEG_INFINITY,
                 commanded: false,
             })
             .collect();
@@ -246,7 +266,7 @@ impl WorldPeer {
             dt,
             steps: (duration / dt).round() as u64,
             planner_every: steps_per_period(scenario.planner.rate, dt),
-            pose_every: steps_per_period(config.pose_rate.unwrap_or(scenario.planner.rate), dt),
+            pose_every: config.pose_rate.map_or(1, |r| steps_per_period(r, dt)),
             trace_every: steps_per_period(scenario.simulation.trace_rate, dt),
             min_norm: MinNormWorkspace::default(),
             collision_ws: CollisionWorkspace::default(),
@@ -255,6 +275,7 @@ impl WorldPeer {
             collisions: Collisions::default(),
             setpoints: 0,
             malformed: 0,
+            setpoint_waits_expired: 0,
             samples: Vec::new(),
             step: 0,
             lateness_ms: Vec::new(),
@@ -282,12 +303,22 @@ impl WorldPeer {
             (Some(&i), Ok(setpoint)) => {
                 self.setpoints += 1;
                 self.drones[i].setpoint = Some((setpoint.velocity, now));
+                self.drones[i].planned_at = setpoint.time;
             }
             (index, decoded) => {
                 self.malformed += 1;
                 debug!(key, known = index.is_some(), error = ?decoded.err(), "setpoint dropped");
             }
         }
+    }
+
+    /// Whether a driven drone (one whose agent sent a setpoint within [`SETPOINT_HOLD`])
+    /// has no setpoint planned at the current time yet.
+    pub fn awaits_setpoints(&self) -> bool {
+        let t = self.time();
+        self.drones.iter().any(|d| {
+            d.setpoint.is_some_and(|(_, at)| t - at <= SETPOINT_HOLD) && d.planned_at < t - 1e-9
+        })
     }
 
     /// One motion step (module doc, 1-3); records a sample at the trace rate.
@@ -398,6 +429,7 @@ impl WorldPeer {
             collisions: self.collisions,
             setpoints: self.setpoints,
             malformed_setpoints: self.malformed,
+            setpoint_waits_expired: self.setpoint_waits_expired,
             lateness: Lateness::of(&self.lateness_ms, self.period().as_secs_f64() * 1e3),
             cpu_at_clock_start: self.cpu_at_clock_start,
             cpu: cpu::own(),
@@ -472,11 +504,33 @@ impl WorldPeer {
                         info!(t = self.time(), "world reached its duration");
                         break;
                     }
+                    if self.step.is_multiple_of(self.planner_every) {
+                        self.await_setpoints(&setpoints).await;
+                    }
                     self.step();
                 }
             }
         }
         Ok(self.record())
+    }
+
+    /// At a planner instant: receives setpoints until every driven drone has the one its
+    /// agent planned for this instant, for at most [`SETPOINT_WAIT`] of wall time, so that
+    /// each is flown from the step it was planned for, as in the embedded simulation,
+    /// however late it arrives; the steps held back are caught up afterwards.
+    async fn await_setpoints(&mut self, setpoints: &Subscriber<FifoChannelHandler<ZenohSample>>) {
+        let until = tokio::time::Instant::now() + SETPOINT_WAIT;
+        while self.awaits_setpoints() {
+            match tokio::time::timeout_at(until, setpoints.recv_async()).await {
+                Ok(Ok(sample)) => {
+                    self.on_setpoint(sample.key_expr().as_str(), &sample.payload().to_bytes());
+                }
+                Ok(Err(_)) | Err(_) => {
+                    self.setpoint_waits_expired += 1;
+                    break;
+                }
+            }
+        }
     }
 
     /// Publishes the clock and every pose now, and at the planner rate what every drone

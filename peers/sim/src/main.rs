@@ -36,7 +36,8 @@ struct Cli {
     /// Simulated seconds per wall second.
     #[arg(long, default_value_t = 1.0)]
     time_scale: f64,
-    /// Poses per second (simulated time); the scenario's planner rate by default.
+    /// Poses per second (simulated time); every motion step by default. The planner
+    /// rate suffices for the agents and saves most of a large swarm's traffic.
     #[arg(long)]
     pose_rate: Option<f64>,
     /// Simulated time to run (s) instead of the scenario's duration.
