@@ -257,13 +257,23 @@ fn frontal_case_over_zenoh_reaches_the_reference_without_collision() {
     assert_eq!(z["collisions"]["robot_robot"], 0, "{z}");
     assert_eq!(z["collisions"]["robot_obstacle"], 0, "{z}");
     // The agents observe at the instants the embedded simulator uses (multiples of the
-    // planner period), so the same decisions are taken: the team splits and merges as
+    // planner period, from the first), and the world flies each plan from the step it
+    // was made for, so the same decisions are taken: the team splits and merges as
     // often as in the embedded run.
     assert_eq!(z["splits"], e["splits"], "zenoh {z}\nembedded {e}");
     assert_eq!(z["merges"], e["merges"], "zenoh {z}\nembedded {e}");
     assert!(
         e["splits"].as_u64().unwrap() >= 1,
         "the frontal team splits: {e}"
+    );
+    // And it gets there as fast: within one planner period.
+    let (tz, te) = (
+        z["time_to_goal_s"].as_f64().unwrap(),
+        e["time_to_goal_s"].as_f64().unwrap(),
+    );
+    assert!(
+        (tz - te).abs() <= 0.2 + 1e-9,
+        "time to goal {tz} s, embedded {te} s"
     );
     assert_eq!(z["final_teams"], 1, "{z}");
     assert_eq!(z["deadlock"], false);
