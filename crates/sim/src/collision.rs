@@ -3,8 +3,13 @@
 //!
 //! Shapes touching on their boundary do not collide; any overlap of positive depth does.
 
+use std::collections::BTreeSet;
+
 use geom::{MinNormWorkspace, RobotShape, Vec3};
 use nalgebra::Vector2;
+
+use crate::metrics::Collisions;
+use crate::world::WorldObstacle;
 
 /// Whether the cylinders of two drones at `a` and `b` overlap: their vertical extents
 /// overlap (`|dz| < 2h`) and their discs do (`|dxy| < 2r`).
@@ -85,6 +90,73 @@ impl CollisionWorkspace {
     }
 }
 
+/// A collision that began at the time of [`CollisionCounter::update`]; indices into the
+/// robots and the obstacles it was given.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Contact {
+    Robots(usize, usize),
+    Obstacle { robot: usize, obstacle: usize },
+}
+
+/// Counts collisions as events of entering collision, per pair, not as samples: the
+/// measure of the embedded simulation and of the simulated world peer alike.
+#[derive(Debug, Default, Clone)]
+pub struct CollisionCounter {
+    workspace: CollisionWorkspace,
+    robot_pairs: BTreeSet<(usize, usize)>,
+    robot_obstacle: BTreeSet<(usize, usize)>,
+    counts: Collisions,
+}
+
+impl CollisionCounter {
+    /// The robots `0..n` at `position(i)` and the obstacles at time `t`: counts and hands
+    /// `on_contact` every pair that collides now and did not at the last update.
+    pub fn update(
+        &mut self,
+        t: f64,
+        n: usize,
+        position: impl Fn(usize) -> Vec3,
+        shape: RobotShape,
+        obstacles: &[WorldObstacle],
+        mut on_contact: impl FnMut(Contact),
+    ) {
+        for i in 0..n {
+            let p = position(i);
+            for j in i + 1..n {
+                let now = robots_collide(&p, &position(j), shape);
+                if now && self.robot_pairs.insert((i, j)) {
+                    self.counts.robot_robot += 1;
+                    on_contact(Contact::Robots(i, j));
+                } else if !now {
+                    self.robot_pairs.remove(&(i, j));
+                }
+            }
+            for (k, o) in obstacles.iter().enumerate() {
+                let now = self.workspace.robot_hits_obstacle(
+                    &p,
+                    shape,
+                    o.shape.vertices(),
+                    &o.offset_at(t),
+                );
+                if now && self.robot_obstacle.insert((i, k)) {
+                    self.counts.robot_obstacle += 1;
+                    on_contact(Contact::Obstacle {
+                        robot: i,
+                        obstacle: k,
+                    });
+                } else if !now {
+                    self.robot_obstacle.remove(&(i, k));
+                }
+            }
+        }
+    }
+
+    /// The collision events so far.
+    pub fn counts(&self) -> Collisions {
+        self.counts
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -103,5 +175,20 @@ mod tests {
         assert!(robots_collide(&o, &Vec3::new(0.0, 0.0, 0.19), SHAPE));
         assert!(!robots_collide(&o, &Vec3::new(0.0, 0.0, 0.2), SHAPE));
         assert!(!robots_collide(&o, &Vec3::new(0.1, 0.0, 0.25), SHAPE));
+    }
+
+    #[test]
+    fn a_contact_counts_once_until_the_robots_part() {
+        let mut c = CollisionCounter::default();
+        let mut seen = Vec::new();
+        let step = |c: &mut CollisionCounter, x: f64, seen: &mut Vec<Contact>| {
+            let ps = [Vec3::zeros(), Vec3::new(x, 0.0, 0.0)];
+            c.update(0.0, 2, |i| ps[i], SHAPE, &[], |k| seen.push(k));
+        };
+        for x in [1.0, 0.4, 0.3, 0.45, 1.0, 0.2] {
+            step(&mut c, x, &mut seen);
+        }
+        assert_eq!(seen, vec![Contact::Robots(0, 1), Contact::Robots(0, 1)]);
+        assert_eq!(c.counts().robot_robot, 2);
     }
 }

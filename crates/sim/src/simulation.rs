@@ -39,9 +39,9 @@ use protocol::{
 use serde::Serialize;
 use tracing::{debug, info_span};
 
-use crate::collision::{CollisionWorkspace, robots_collide};
+use crate::collision::{CollisionCounter, Contact};
 use crate::error::SimError;
-use crate::metrics::{Collisions, DistanceAccumulator, Percentiles, RunMetrics};
+use crate::metrics::{DistanceAccumulator, Percentiles, RunMetrics};
 use crate::motion::{DroneModel, PointMass};
 use crate::scenario::{Scenario, Variant};
 use crate::trace::TraceRow;
@@ -180,11 +180,8 @@ struct Simulation<'a> {
     events: Vec<LoggedEvent>,
     trace: Vec<TraceRow>,
     min_norm: MinNormWorkspace<3>,
-    collision_ws: CollisionWorkspace,
     // Measures.
-    robot_pairs_in_collision: BTreeSet<(usize, usize)>,
-    robot_obstacle_in_collision: BTreeSet<(usize, usize)>,
-    collisions: Collisions,
+    collisions: CollisionCounter,
     distances: DistanceAccumulator,
     time_split: f64,
     time_broken: f64,
@@ -277,10 +274,7 @@ impl<'a> Simulation<'a> {
             events: Vec::new(),
             trace: Vec::new(),
             min_norm: MinNormWorkspace::default(),
-            collision_ws: CollisionWorkspace::default(),
-            robot_pairs_in_collision: BTreeSet::new(),
-            robot_obstacle_in_collision: BTreeSet::new(),
-            collisions: Collisions::default(),
+            collisions: CollisionCounter::default(),
             distances: DistanceAccumulator::default(),
             time_split: 0.0,
             time_broken: 0.0,
@@ -554,42 +548,23 @@ impl<'a> Simulation<'a> {
         let states: Vec<_> = self.slots.iter().map(|s| s.drone.state()).collect();
 
         // Collisions: count entries into collision, per pair.
-        for i in 0..states.len() {
-            for j in i + 1..states.len() {
-                let now = robots_collide(&states[i].position, &states[j].position, shape);
-                if now && self.robot_pairs_in_collision.insert((i, j)) {
-                    self.collisions.robot_robot += 1;
-                    debug!(
-                        t,
-                        a = self.slots[i].id,
-                        b = self.slots[j].id,
-                        "robots collide"
-                    );
-                } else if !now {
-                    self.robot_pairs_in_collision.remove(&(i, j));
+        let (slots, obstacles) = (&self.slots, &self.world.obstacles);
+        self.collisions.update(
+            t,
+            states.len(),
+            |i| states[i].position,
+            shape,
+            obstacles,
+            |c| match c {
+                Contact::Robots(a, b) => {
+                    debug!(t, a = slots[a].id, b = slots[b].id, "robots collide");
                 }
-            }
-            for (k, o) in self.world.obstacles.iter().enumerate() {
-                let offset = o.offset_at(t);
-                let now = self.collision_ws.robot_hits_obstacle(
-                    &states[i].position,
-                    shape,
-                    o.shape.vertices(),
-                    &offset,
-                );
-                if now && self.robot_obstacle_in_collision.insert((i, k)) {
-                    self.collisions.robot_obstacle += 1;
-                    debug!(
-                        t,
-                        agent = self.slots[i].id,
-                        obstacle = o.id,
-                        "robot hits obstacle"
-                    );
-                } else if !now {
-                    self.robot_obstacle_in_collision.remove(&(i, k));
+                Contact::Obstacle { robot, obstacle } => {
+                    let obstacle = obstacles[obstacle].id;
+                    debug!(t, agent = slots[robot].id, obstacle, "robot hits obstacle");
                 }
-            }
-        }
+            },
+        );
 
         // Teams (by the live agents' own views) and the formation-broken measure.
         let teams: Vec<Option<TeamId>> = self
@@ -729,7 +704,7 @@ impl<'a> Simulation<'a> {
             duration_s: end,
             success,
             time_to_goal_s: self.time_to_goal,
-            collisions: self.collisions,
+            collisions: self.collisions.counts(),
             inter_agent_distance_m: self.distances.stats(),
             time_split_s: self.time_split,
             max_teams: self.max_teams,

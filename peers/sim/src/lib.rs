@@ -26,7 +26,7 @@
 //! the 99th percentile stays below one motion step. Malformed setpoints (and setpoints
 //! for unknown drones) are counted and dropped.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::future::Future;
 use std::time::Duration;
 
@@ -34,7 +34,7 @@ use geom::{MinNormWorkspace, Vec3};
 use protocol::AgentId;
 use serde::Serialize;
 use sim::Scenario;
-use sim::collision::{CollisionWorkspace, robots_collide};
+use sim::collision::{CollisionCounter, Contact};
 use sim::metrics::{Collisions, Percentiles};
 use sim::motion::{DroneModel, PointMass};
 use sim::world::World;
@@ -193,10 +193,7 @@ pub struct WorldPeer {
     pose_every: u64,
     trace_every: u64,
     min_norm: MinNormWorkspace<3>,
-    collision_ws: CollisionWorkspace,
-    pairs_in_collision: BTreeSet<(usize, usize)>,
-    obstacle_in_collision: BTreeSet<(usize, usize)>,
-    collisions: Collisions,
+    collisions: CollisionCounter,
     setpoints: u64,
     malformed: u64,
     setpoint_waits_expired: u64,
@@ -269,10 +266,7 @@ impl WorldPeer {
             pose_every: config.pose_rate.map_or(1, |r| steps_per_period(r, dt)),
             trace_every: steps_per_period(scenario.simulation.trace_rate, dt),
             min_norm: MinNormWorkspace::default(),
-            collision_ws: CollisionWorkspace::default(),
-            pairs_in_collision: BTreeSet::new(),
-            obstacle_in_collision: BTreeSet::new(),
-            collisions: Collisions::default(),
+            collisions: CollisionCounter::default(),
             setpoints: 0,
             malformed: 0,
             setpoint_waits_expired: 0,
@@ -357,46 +351,23 @@ impl WorldPeer {
     fn measure(&mut self) {
         let t = self.time();
         let shape = self.scenario.robot.shape();
-        let positions: Vec<Vec3> = self
-            .drones
-            .iter()
-            .map(|d| d.body.state().position)
-            .collect();
-        for i in 0..positions.len() {
-            for j in i + 1..positions.len() {
-                let now = robots_collide(&positions[i], &positions[j], shape);
-                if now && self.pairs_in_collision.insert((i, j)) {
-                    self.collisions.robot_robot += 1;
-                    warn!(
-                        t,
-                        a = self.drones[i].id,
-                        b = self.drones[j].id,
-                        "robots collide"
-                    );
-                } else if !now {
-                    self.pairs_in_collision.remove(&(i, j));
+        let (drones, obstacles) = (&self.drones, &self.world.obstacles);
+        self.collisions.update(
+            t,
+            drones.len(),
+            |i| drones[i].body.state().position,
+            shape,
+            obstacles,
+            |c| match c {
+                Contact::Robots(a, b) => {
+                    warn!(t, a = drones[a].id, b = drones[b].id, "robots collide");
                 }
-            }
-            for (k, o) in self.world.obstacles.iter().enumerate() {
-                let now = self.collision_ws.robot_hits_obstacle(
-                    &positions[i],
-                    shape,
-                    o.shape.vertices(),
-                    &o.offset_at(t),
-                );
-                if now && self.obstacle_in_collision.insert((i, k)) {
-                    self.collisions.robot_obstacle += 1;
-                    warn!(
-                        t,
-                        agent = self.drones[i].id,
-                        obstacle = o.id,
-                        "robot hits obstacle"
-                    );
-                } else if !now {
-                    self.obstacle_in_collision.remove(&(i, k));
+                Contact::Obstacle { robot, obstacle } => {
+                    let obstacle = obstacles[obstacle].id;
+                    warn!(t, agent = drones[robot].id, obstacle, "robot hits obstacle");
                 }
-            }
-        }
+            },
+        );
     }
 
     /// One motion step in wall time.
@@ -426,7 +397,7 @@ impl WorldPeer {
             motion_step: self.dt,
             time_scale: self.config.time_scale,
             end_time: self.time(),
-            collisions: self.collisions,
+            collisions: self.collisions.counts(),
             setpoints: self.setpoints,
             malformed_setpoints: self.malformed,
             setpoint_waits_expired: self.setpoint_waits_expired,
