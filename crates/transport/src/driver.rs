@@ -680,7 +680,7 @@ impl State {
             .map(|k| Neighbour {
                 // Poses come at the planner rate, and a neighbour's pose of this instant
                 // may still be on its way: where it is now, by its last velocity.
-                position: k.pose.position + k.pose.velocity * (now - k.pose.time).max(0.0),
+                position: k.pose.position_at(now),
                 velocity: k.pose.velocity,
                 radius: params.radius,
             })

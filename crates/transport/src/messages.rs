@@ -123,7 +123,18 @@ fn finite(v: &Vec3) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
+/// A pose is carried forward by its velocity at most this long (s), so that a stale one
+/// is not flown off to infinity.
+pub const MAX_POSE_EXTRAPOLATION: f64 = 0.5;
+
 impl Pose {
+    /// The drone's position at `t`: carried forward by the pose's velocity from its time
+    /// (at most [`MAX_POSE_EXTRAPOLATION`]); a pose from after `t` is taken as it is.
+    pub fn position_at(&self, t: f64) -> Vec3 {
+        let ahead = (t - self.time).clamp(0.0, MAX_POSE_EXTRAPOLATION);
+        self.position + self.velocity * ahead
+    }
+
     pub fn check(&self) -> Result<(), MessageError> {
         if self.time.is_finite() && finite(&self.position) && finite(&self.velocity) {
             Ok(())
@@ -174,6 +185,24 @@ impl Clock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn positions_between_poses_follow_the_velocity_for_a_bounded_time() {
+        let pose = Pose {
+            time: 2.0,
+            position: Vec3::new(1.0, 2.0, 3.0),
+            velocity: Vec3::new(2.0, 0.0, -1.0),
+        };
+        assert_eq!(pose.position_at(2.0), pose.position);
+        let p = pose.position_at(2.1);
+        assert!((p - Vec3::new(1.2, 2.0, 2.9)).norm() < 1e-12, "{p:?}");
+        // A pose from the future (clock skew) is taken as it is; a stale one is not
+        // extrapolated beyond the bound.
+        assert_eq!(pose.position_at(1.5), pose.position);
+        let far = pose.position_at(100.0);
+        assert!((far - Vec3::new(2.0, 2.0, 2.5)).norm() < 1e-12, "{far:?}");
+    }
+
     use proptest::prelude::*;
 
     #[test]

@@ -142,17 +142,6 @@ impl TimeBase {
     }
 }
 
-/// Poses are older than the relay's time by up to one pose period (the world sends them
-/// at the planner rate): a drone's position at `now` is extrapolated with its velocity, at
-/// most this long (s) ahead, so that a stale pose is not flown off to infinity.
-const MAX_EXTRAPOLATION: f64 = 0.5;
-
-/// The position of the drone of `pose` at time `now`.
-fn position_at(pose: &Pose, now: f64) -> Vec3 {
-    let ahead = (now - pose.time).clamp(0.0, MAX_EXTRAPOLATION);
-    pose.position + pose.velocity * ahead
-}
-
 /// The radio model with the world it needs: true positions and the time base. Sans-IO:
 /// [`Relay::run`] does the Zenoh side.
 #[derive(Debug)]
@@ -264,7 +253,7 @@ impl Relay {
         self.scratch.extend(
             self.poses
                 .iter()
-                .map(|(&id, pose)| (id, position_at(pose, now))),
+                .map(|(&id, pose)| (id, pose.position_at(now))),
         );
         self.radio.broadcast(now, agent, bytes, &self.scratch);
         self.counters.relayed += 1;
@@ -472,23 +461,6 @@ mod tests {
             fault_of(&FaultCommand::Crash { agent: 3 }),
             Ok(Fault::Crash { node: 3 })
         );
-    }
-
-    #[test]
-    fn positions_between_poses_follow_the_velocity_for_a_bounded_time() {
-        let pose = Pose {
-            time: 2.0,
-            position: Vec3::new(1.0, 2.0, 3.0),
-            velocity: Vec3::new(2.0, 0.0, -1.0),
-        };
-        assert_eq!(position_at(&pose, 2.0), pose.position);
-        let p = position_at(&pose, 2.1);
-        assert!((p - Vec3::new(1.2, 2.0, 2.9)).norm() < 1e-12, "{p:?}");
-        // A pose from the future (clock skew) is taken as it is; a stale one is not
-        // extrapolated beyond the bound.
-        assert_eq!(position_at(&pose, 1.5), pose.position);
-        let far = position_at(&pose, 100.0);
-        assert!((far - Vec3::new(2.0, 2.0, 2.5)).norm() < 1e-12, "{far:?}");
     }
 
     #[test]
