@@ -17,6 +17,7 @@ mod lifting;
 mod min_norm;
 mod minkowski;
 mod polytope3;
+mod sensed;
 #[cfg(test)]
 mod test_support;
 
@@ -31,6 +32,7 @@ pub use lifting::LiftedObstacle;
 pub use min_norm::{MinNormPoint, MinNormSettings, MinNormWorkspace, min_norm_point};
 pub use minkowski::{minkowski_sum, minkowski_sum_segment};
 pub use polytope3::ConvexPolytope3;
+pub use sensed::SensedObstacle;
 
 /// Points and vectors in 3D space.
 pub type Vec3 = nalgebra::Vector3<f64>;

@@ -15,17 +15,8 @@ pub struct TeamId(pub u64);
 /// time on hardware).
 pub type Time = f64;
 
-/// An obstacle as the agent's sensing reports it. `id` is the obstacle's identity as
-/// the perception layer tracks it (the simulator knows it exactly); consensus merges
-/// reports of the same id, the newest observation winning.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SensedObstacle {
-    pub id: u32,
-    /// Vertices of its convex hull now.
-    pub vertices: Vec<Vec3>,
-    /// Its velocity (zero when static).
-    pub velocity: Vec3,
-}
+/// An obstacle as the agent's sensing reports it (one type with the world's sensing).
+pub use geom::SensedObstacle;
 
 /// A team's reference `p_r(t)` (thesis 2-1-3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -5,8 +5,8 @@
 //! - time split: time with more than one team; max teams;
 //! - time broken: time during which some agent's latest target says its team's targets
 //!   are not all in the team's region (`Target::in_region` false);
-//! - success and time to goal, deadlock: see [`crate::scenario::GoalCriteria`];
-//! - collisions: events of entering collision (see [`crate::collision`]), not samples;
+//! - success and time to goal, deadlock: see [`scenario::GoalCriteria`];
+//! - collisions: events of entering collision (see [`world::collision`]), not samples;
 //! - compute time per agent iteration: wall clock around the agent's `handle` calls,
 //!   summed per iteration (the only clock the simulator reads; it varies run to run and
 //!   is therefore kept out of every other measure);
@@ -19,13 +19,7 @@
 
 use protocol::Method;
 use serde::Serialize;
-
-/// Collision events of a run (or their sum over runs).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub struct Collisions {
-    pub robot_robot: u64,
-    pub robot_obstacle: u64,
-}
+pub use world::{Collisions, Percentiles};
 
 /// Statistics of a set of distances; all `None` without samples.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -95,31 +89,6 @@ impl DistanceAccumulator {
             min: Some(self.min),
             std: Some(var.sqrt()),
             samples: self.n,
-        }
-    }
-}
-
-/// Median and 99th percentile (nearest rank) of a set of values.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub struct Percentiles {
-    pub median: Option<f64>,
-    pub p99: Option<f64>,
-}
-
-impl Percentiles {
-    pub fn of(values: &[f64]) -> Self {
-        if values.is_empty() {
-            return Self::default();
-        }
-        let mut v = values.to_vec();
-        v.sort_by(f64::total_cmp);
-        let rank = |q: f64| {
-            let k = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
-            v[k - 1]
-        };
-        Self {
-            median: Some(rank(0.5)),
-            p99: Some(rank(0.99)),
         }
     }
 }

@@ -27,25 +27,19 @@
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::{BTreeMap, BTreeSet, BinaryHeap};
-use std::time::Instant;
 
-use geom::{ConvexPolytope3, MinNormWorkspace, Vec3};
+use geom::{MinNormWorkspace, SensedObstacle, Vec3};
 use net_emulator::{NodeId, Radio};
-use planner::{Neighbour, Planner, PlannerObstacle, preferred_velocity_to};
-use protocol::{
-    Agent, AgentConfig, AgentId, Event, Input, Output, Reference, SensedObstacle, Target, TeamId,
-    Time,
-};
+use onboard::{Input, Onboard, OnboardConfig, Output, Pose};
+use protocol::{Agent, AgentId, Event, Reference, TeamId, Time};
+use scenario::{AgentSetup, Scenario, Variant};
 use serde::Serialize;
 use tracing::{debug, info_span};
+use world::{CollisionCounter, Contact, DroneModel, PointMass, World};
 
-use crate::collision::{CollisionCounter, Contact};
-use crate::error::SimError;
+use crate::SimError;
 use crate::metrics::{DistanceAccumulator, Percentiles, RunMetrics};
-use crate::motion::{DroneModel, PointMass};
-use crate::scenario::{Scenario, Variant};
 use crate::trace::TraceRow;
-use crate::world::World;
 
 /// An agent event with when and where it happened.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -138,20 +132,16 @@ impl Ord for Wake {
     }
 }
 
-/// One drone: its agent, body and planner.
-struct Slot {
+/// One drone: its onboard software and its body.
+struct Drone {
     id: AgentId,
     /// Index of the scenario team it starts in.
     initial_team: usize,
-    agent: Agent,
-    drone: Box<dyn DroneModel>,
-    planner: Planner,
+    onboard: Onboard,
+    body: Box<dyn DroneModel>,
     command: Vec3,
-    target: Option<Target>,
     crashed: bool,
-    /// Compute time of the current iteration (us), and iterations seen so far.
-    bucket_us: f64,
-    last_iteration: u64,
+    /// Compute time of every finished iteration (µs).
     compute_us: Vec<f64>,
     /// Decision delay of every iteration (ms).
     decision_ms: Vec<f64>,
@@ -167,14 +157,11 @@ struct Simulation<'a> {
     seed: u64,
     world: World,
     radio: Radio,
-    slots: Vec<Slot>,
+    drones: Vec<Drone>,
     index_of: BTreeMap<AgentId, usize>,
     references: Vec<Reference>,
     team_members: Vec<Vec<usize>>,
     wakes: BinaryHeap<Reverse<Wake>>,
-    /// Per agent, the wake-up times already queued (as bits of non-negative times, whose
-    /// order is theirs), so that a repeated request does not tick twice.
-    pending_wakes: Vec<BTreeSet<u64>>,
     wake_seq: u64,
     positions: Vec<(NodeId, Vec3)>,
     events: Vec<LoggedEvent>,
@@ -196,10 +183,8 @@ impl<'a> Simulation<'a> {
         scenario.validate()?;
         let world = World::from_specs(&scenario.obstacles)?;
         let radio = Radio::new(scenario.radio.clone(), scenario.faults.clone(), seed)
-            .map_err(|e| SimError::Radio(e.to_string()))?;
-        let templates = scenario.template_library()?;
+            .map_err(SimError::Radio)?;
         let robot = scenario.robot;
-        let planner_params = scenario.planner_params();
 
         let mut agents: Vec<_> = scenario.agents.iter().collect();
         agents.sort_by_key(|a| a.id);
@@ -209,37 +194,24 @@ impl<'a> Simulation<'a> {
             .enumerate()
             .flat_map(|(k, t)| t.members.iter().map(move |id| (*id, k)))
             .collect();
-        let mut slots = Vec::with_capacity(agents.len());
+        let mut drones = Vec::with_capacity(agents.len());
         for spec in agents {
             // Invariant: validate() checked that every agent is in exactly one team.
             let k = team_of.get(&spec.id).copied().unwrap_or(0);
-            let mut members = scenario.teams[k].members.clone();
-            members.sort_unstable();
-            let config = agent_config(scenario, variant, spec.id, members, templates.clone());
-            let agent = Agent::new(config, scenario.teams[k].reference.clone()).map_err(|e| {
-                SimError::Agent {
-                    id: spec.id,
-                    reason: e.to_string(),
-                }
-            })?;
-            let planner =
-                Planner::new(planner_params).map_err(|e| SimError::Planner(e.to_string()))?;
+            let setup = scenario::agent_setup(scenario, variant.index, spec.id)?;
+            let onboard = onboard_of(setup)?;
             let start = spec.position + variant.start_offset;
-            slots.push(Slot {
+            drones.push(Drone {
                 id: spec.id,
                 initial_team: k,
-                agent,
-                drone: Box::new(PointMass::new(
+                onboard,
+                body: Box::new(PointMass::new(
                     start,
                     robot.max_speed,
                     robot.max_acceleration,
                 )),
-                planner,
                 command: Vec3::zeros(),
-                target: None,
                 crashed: false,
-                bucket_us: 0.0,
-                last_iteration: 0,
                 compute_us: Vec::new(),
                 decision_ms: Vec::new(),
                 retired_iterations: 0,
@@ -247,15 +219,14 @@ impl<'a> Simulation<'a> {
                 retired_bytes: 0,
             });
         }
-        let agents_len = slots.len();
-        let index_of = slots.iter().enumerate().map(|(i, s)| (s.id, i)).collect();
+        let index_of = drones.iter().enumerate().map(|(i, s)| (s.id, i)).collect();
         let mut team_members = vec![Vec::new(); scenario.teams.len()];
-        for (i, s) in slots.iter().enumerate() {
+        for (i, s) in drones.iter().enumerate() {
             team_members[s.initial_team].push(i);
         }
-        let positions = slots
+        let positions = drones
             .iter()
-            .map(|s| (s.id, s.drone.state().position))
+            .map(|s| (s.id, s.body.state().position))
             .collect();
         Ok(Self {
             references: scenario.teams.iter().map(|t| t.reference.clone()).collect(),
@@ -264,11 +235,10 @@ impl<'a> Simulation<'a> {
             seed,
             world,
             radio,
-            slots,
+            drones,
             index_of,
             team_members,
             wakes: BinaryHeap::new(),
-            pending_wakes: vec![BTreeSet::new(); agents_len],
             wake_seq: 0,
             positions,
             events: Vec::new(),
@@ -299,11 +269,11 @@ impl<'a> Simulation<'a> {
                 self.observe_and_plan(t);
             }
             self.process_events(t, t_end);
-            for s in &mut self.slots {
-                s.drone.step(&s.command, dt);
+            for s in &mut self.drones {
+                s.body.step(&s.command, dt);
             }
-            for (i, s) in self.slots.iter().enumerate() {
-                self.positions[i].1 = s.drone.state().position;
+            for (i, s) in self.drones.iter().enumerate() {
+                self.positions[i].1 = s.body.state().position;
             }
             self.measure(t_end, dt, (k + 1) % trace_every == 0);
         }
@@ -313,135 +283,97 @@ impl<'a> Simulation<'a> {
     /// Crashes and restarts of the radio's timeline take the agent down or back up.
     fn apply_faults(&mut self, now: f64) -> Result<(), SimError> {
         self.radio.advance_faults(now);
-        for i in 0..self.slots.len() {
-            let crashed = self.radio.is_crashed(self.slots[i].id);
-            if crashed && !self.slots[i].crashed {
-                debug!(agent = self.slots[i].id, "crashed");
-                let s = &mut self.slots[i];
+        for i in 0..self.drones.len() {
+            let crashed = self.radio.is_crashed(self.drones[i].id);
+            if crashed && !self.drones[i].crashed {
+                debug!(agent = self.drones[i].id, "crashed");
+                let s = &mut self.drones[i];
                 s.crashed = true;
                 s.command = Vec3::zeros();
                 self.wakes.retain(|w| w.0.agent != i);
-                self.pending_wakes[i].clear();
-            } else if !crashed && self.slots[i].crashed {
-                debug!(agent = self.slots[i].id, "restarted");
+            } else if !crashed && self.drones[i].crashed {
+                debug!(agent = self.drones[i].id, "restarted");
                 self.restart_agent(i)?;
             }
         }
         Ok(())
     }
 
-    /// A restarted drone has lost its memory: a fresh agent, alone in its team, with
-    /// its initial team's reference; it rejoins by merging.
+    /// A restarted drone has lost its memory: fresh onboard software, alone in its team,
+    /// with its initial team's reference; it rejoins by merging.
     fn restart_agent(&mut self, i: usize) -> Result<(), SimError> {
-        let templates = self.scenario.template_library()?;
-        let s = &self.slots[i];
-        let config = agent_config(self.scenario, self.variant, s.id, vec![s.id], templates);
-        let agent = Agent::new(config, self.references[s.initial_team].clone()).map_err(|e| {
-            SimError::Agent {
-                id: s.id,
-                reason: e.to_string(),
-            }
-        })?;
-        let s = &mut self.slots[i];
-        let stats = s.agent.stats();
+        let id = self.drones[i].id;
+        let mut setup = scenario::agent_setup(self.scenario, self.variant.index, id)?;
+        setup.config.initial_team = vec![id];
+        setup.reference = self.references[self.drones[i].initial_team].clone();
+        let onboard = onboard_of(setup)?;
+        let s = &mut self.drones[i];
+        let stats = s.onboard.agent().stats();
         s.retired_iterations += stats.iterations;
         s.retired_messages += stats.messages_sent;
         s.retired_bytes += stats.bytes_sent;
-        if s.last_iteration > 0 {
-            s.compute_us.push(s.bucket_us);
+        if let Some(us) = s.onboard.running_iteration_us() {
+            s.compute_us.push(us);
         }
-        s.bucket_us = 0.0;
-        s.last_iteration = 0;
-        s.agent = agent;
-        s.target = None;
+        s.onboard = onboard;
         s.crashed = false;
         Ok(())
     }
 
-    /// Step 2 of the loop (module doc).
+    /// Step 2 of the loop (module doc): every live drone's onboard software is handed
+    /// what it senses and the poses of every drone at this planner instant, all at once;
+    /// that completes the instant, and it observes and plans.
     fn observe_and_plan(&mut self, now: f64) {
         let r_b = self.scenario.method.r_b;
-        let mut sensed_by: Vec<Vec<usize>> = Vec::with_capacity(self.slots.len());
-        for i in 0..self.slots.len() {
-            let state = self.slots[i].drone.state();
-            let indices = self
-                .world
-                .sensed_indices(now, &state.position, r_b, &mut self.min_norm);
-            if !self.slots[i].crashed {
-                let sensed: Vec<SensedObstacle> = indices
-                    .iter()
-                    .map(|&j| {
-                        let o = &self.world.obstacles[j];
-                        let offset = o.offset_at(now);
-                        SensedObstacle {
-                            id: o.id,
-                            vertices: o.shape.vertices().iter().map(|v| v + offset).collect(),
-                            velocity: o.velocity_at(now),
-                        }
-                    })
-                    .collect();
-                self.handle(
-                    i,
-                    now,
-                    Input::Observation {
-                        now,
-                        position: state.position,
-                        velocity: state.velocity,
-                        sensed: &sensed,
-                    },
-                );
-            }
-            sensed_by.push(indices);
-        }
-
-        // Shapes of the moving obstacles now (static ones are borrowed from the world).
-        let moved: Vec<Option<ConvexPolytope3>> = self
-            .world
-            .obstacles
+        let poses: Vec<(AgentId, Pose)> = self
+            .drones
             .iter()
-            .map(|o| (!o.is_static()).then(|| o.shape.translated(&o.offset_at(now))))
+            .map(|s| {
+                let st = s.body.state();
+                let pose = Pose {
+                    time: now,
+                    position: st.position,
+                    velocity: st.velocity,
+                };
+                (s.id, pose)
+            })
             .collect();
-        let states: Vec<_> = self.slots.iter().map(|s| s.drone.state()).collect();
-        let radius = self
-            .scenario
-            .robot
-            .radius
-            .hypot(self.scenario.robot.half_height);
-        let neighbour_distance = self.scenario.planner.neighbour_distance;
-        let max_speed = self.scenario.robot.max_speed;
-        let slow_radius = self.scenario.planner.slow_radius;
-        for (i, s) in self.slots.iter_mut().enumerate() {
-            if s.crashed {
-                s.command = Vec3::zeros();
+        let mut sensed = Vec::new();
+        let mut shapes = Vec::new();
+        for i in 0..self.drones.len() {
+            let indices =
+                self.world
+                    .sensed_indices(now, &poses[i].1.position, r_b, &mut self.min_norm);
+            if self.drones[i].crashed {
+                self.drones[i].command = Vec3::zeros();
                 continue;
             }
-            let me = states[i];
-            let preferred = s.target.as_ref().map_or(Vec3::zeros(), |t| {
-                preferred_velocity_to(me.position, t.position, max_speed, slow_radius)
-            });
-            let neighbours: Vec<Neighbour> = states
-                .iter()
-                .enumerate()
-                .filter(|(j, o)| *j != i && (o.position - me.position).norm() <= neighbour_distance)
-                .map(|(_, o)| Neighbour {
-                    position: o.position,
-                    velocity: o.velocity,
-                    radius,
-                })
-                .collect();
-            let obstacles: Vec<PlannerObstacle<'_>> = sensed_by[i]
-                .iter()
-                .map(|&j| {
-                    let o = &self.world.obstacles[j];
-                    PlannerObstacle {
-                        shape: moved[j].as_ref().unwrap_or(&o.shape),
-                        velocity: o.velocity_at(now),
-                    }
-                })
-                .collect();
-            s.command =
-                s.planner
-                    .plan(me.position, me.velocity, preferred, &neighbours, &obstacles);
+            sensed.clear();
+            shapes.clear();
+            for &j in &indices {
+                let o = &self.world.obstacles[j];
+                let offset = o.offset_at(now);
+                sensed.push(SensedObstacle {
+                    id: o.id,
+                    vertices: o.shape.vertices().iter().map(|v| v + offset).collect(),
+                    velocity: o.velocity_at(now),
+                });
+                shapes.push(if o.is_static() {
+                    o.shape.clone()
+                } else {
+                    o.shape.translated(&offset)
+                });
+            }
+            self.handle(
+                i,
+                now,
+                Input::Sensed {
+                    now,
+                    obstacles: &sensed,
+                    shapes: &shapes,
+                },
+            );
+            self.handle(i, now, Input::Poses { now, poses: &poses });
         }
     }
 
@@ -458,13 +390,14 @@ impl<'a> Simulation<'a> {
                         let Some(&i) = self.index_of.get(&del.to) else {
                             continue;
                         };
-                        if !self.slots[i].crashed {
+                        if !self.drones[i].crashed {
                             let now = del.at.max(t);
                             self.handle(
                                 i,
                                 now,
-                                Input::Message {
+                                Input::Radio {
                                     now,
+                                    from: None,
                                     bytes: &del.bytes,
                                 },
                             );
@@ -475,8 +408,7 @@ impl<'a> Simulation<'a> {
                     let Some(Reverse(w)) = self.wakes.pop() else {
                         break;
                     };
-                    self.pending_wakes[w.agent].remove(&w.at.to_bits());
-                    if !self.slots[w.agent].crashed {
+                    if !self.drones[w.agent].crashed {
                         let now = w.at.max(t);
                         self.handle(w.agent, now, Input::Tick { now });
                     }
@@ -485,42 +417,17 @@ impl<'a> Simulation<'a> {
         }
     }
 
-    /// Hands `input` to agent `i` at `now`, timing the call, and carries out its outputs.
+    /// Hands `input` to drone `i`'s onboard software at `now` and carries out its outputs.
     fn handle(&mut self, i: usize, now: f64, input: Input<'_>) {
-        let start = Instant::now();
-        self.slots[i].agent.handle(input);
-        let elapsed_us = start.elapsed().as_secs_f64() * 1e6;
-        let s = &mut self.slots[i];
-        let iterations = s.agent.stats().iterations;
-        if iterations > s.last_iteration {
-            if s.last_iteration > 0 {
-                s.compute_us.push(s.bucket_us);
-            }
-            if let Some(d) = s.agent.stats().last_decision_delay {
-                s.decision_ms.push(d * 1e3);
-            }
-            s.bucket_us = elapsed_us;
-            s.last_iteration = iterations;
-        } else {
-            s.bucket_us += elapsed_us;
-        }
-        self.drain(i, now);
-    }
-
-    fn drain(&mut self, i: usize, now: f64) {
-        let id = self.slots[i].id;
-        while let Some(out) = self.slots[i].agent.poll_output() {
+        self.drones[i].onboard.handle(input);
+        let id = self.drones[i].id;
+        while let Some(out) = self.drones[i].onboard.poll_output() {
             match out {
-                Output::Send { bytes } => {
+                Output::Broadcast(bytes) => {
                     self.radio.broadcast(now, id, &bytes, &self.positions);
                 }
-                Output::Target(t) => self.slots[i].target = Some(t),
+                Output::Setpoint(setpoint) => self.drones[i].command = setpoint.velocity,
                 Output::WakeAt(at) => {
-                    let at = if at.is_finite() {
-                        at.max(now)
-                    } else {
-                        continue;
-                    };
                     self.wake_seq += 1;
                     self.wakes.push(Reverse(Wake {
                         at,
@@ -538,6 +445,16 @@ impl<'a> Simulation<'a> {
                         event,
                     });
                 }
+                Output::Iteration {
+                    finished_compute_us,
+                    decision_delay,
+                } => {
+                    let s = &mut self.drones[i];
+                    s.compute_us.extend(finished_compute_us);
+                    s.decision_ms.extend(decision_delay.map(|d| d * 1e3));
+                }
+                // The embedded run measures the live state instead (`measure`).
+                Output::Telemetry(_) => {}
             }
         }
     }
@@ -545,10 +462,10 @@ impl<'a> Simulation<'a> {
     /// Step 5 of the loop: the measures at time `t` after a step of `dt` (0 at the start).
     fn measure(&mut self, t: f64, dt: f64, sample: bool) {
         let shape = self.scenario.robot.shape();
-        let states: Vec<_> = self.slots.iter().map(|s| s.drone.state()).collect();
+        let states: Vec<_> = self.drones.iter().map(|s| s.body.state()).collect();
 
         // Collisions: count entries into collision, per pair.
-        let (slots, obstacles) = (&self.slots, &self.world.obstacles);
+        let (drones, obstacles) = (&self.drones, &self.world.obstacles);
         self.collisions.update(
             t,
             states.len(),
@@ -557,20 +474,20 @@ impl<'a> Simulation<'a> {
             obstacles,
             |c| match c {
                 Contact::Robots(a, b) => {
-                    debug!(t, a = slots[a].id, b = slots[b].id, "robots collide");
+                    debug!(t, a = drones[a].id, b = drones[b].id, "robots collide");
                 }
                 Contact::Obstacle { robot, obstacle } => {
                     let obstacle = obstacles[obstacle].id;
-                    debug!(t, agent = slots[robot].id, obstacle, "robot hits obstacle");
+                    debug!(t, agent = drones[robot].id, obstacle, "robot hits obstacle");
                 }
             },
         );
 
         // Teams (by the live agents' own views) and the formation-broken measure.
         let teams: Vec<Option<TeamId>> = self
-            .slots
+            .drones
             .iter()
-            .map(|s| (!s.crashed).then(|| s.agent.team().0))
+            .map(|s| (!s.crashed).then(|| s.onboard.team().0))
             .collect();
         let distinct: BTreeSet<TeamId> = teams.iter().flatten().copied().collect();
         self.max_teams = self.max_teams.max(distinct.len());
@@ -578,9 +495,9 @@ impl<'a> Simulation<'a> {
             self.time_split += dt;
         }
         let broken = self
-            .slots
+            .drones
             .iter()
-            .any(|s| !s.crashed && s.target.as_ref().is_some_and(|t| !t.in_region));
+            .any(|s| !s.crashed && s.onboard.target().is_some_and(|t| !t.in_region));
         if broken {
             self.time_broken += dt;
         }
@@ -608,15 +525,15 @@ impl<'a> Simulation<'a> {
                 .map(|m| centroid(m.iter().map(|&i| states[i].position)))
                 .collect();
             self.centroid_history.push((t, centroids));
-            for (s, st) in self.slots.iter().zip(&states) {
+            for (s, st) in self.drones.iter().zip(&states) {
                 self.trace.push(TraceRow {
                     time: t,
                     agent: s.id,
-                    team: s.agent.team().0.0,
+                    team: s.onboard.team().0.0,
                     position: st.position,
                     velocity: st.velocity,
-                    target: s.target.as_ref().map(|t| t.position),
-                    in_region: s.target.as_ref().map(|t| t.in_region),
+                    target: s.onboard.target().map(|t| t.position),
+                    in_region: s.onboard.target().map(|t| t.in_region),
                     crashed: s.crashed,
                 });
             }
@@ -624,11 +541,11 @@ impl<'a> Simulation<'a> {
     }
 
     /// Whether every initial team is at its reference at `t` (see `GoalCriteria`).
-    fn goal_reached(&self, t: f64, states: &[crate::motion::DroneState]) -> bool {
+    fn goal_reached(&self, t: f64, states: &[world::DroneState]) -> bool {
         (0..self.team_members.len()).all(|k| self.team_at_goal(k, t, states))
     }
 
-    fn team_at_goal(&self, k: usize, t: f64, states: &[crate::motion::DroneState]) -> bool {
+    fn team_at_goal(&self, k: usize, t: f64, states: &[world::DroneState]) -> bool {
         let r = self.references[k].position_at(t);
         team_at_goal(
             &self.scenario.goal,
@@ -637,7 +554,7 @@ impl<'a> Simulation<'a> {
         )
     }
 
-    fn deadlocked(&self, end: f64, states: &[crate::motion::DroneState]) -> bool {
+    fn deadlocked(&self, end: f64, states: &[world::DroneState]) -> bool {
         deadlocked(
             &self.scenario.goal,
             end,
@@ -648,7 +565,7 @@ impl<'a> Simulation<'a> {
     }
 
     fn finish(mut self, end: f64) -> RunResult {
-        let states: Vec<_> = self.slots.iter().map(|s| s.drone.state()).collect();
+        let states: Vec<_> = self.drones.iter().map(|s| s.body.state()).collect();
         if self
             .centroid_history
             .last()
@@ -666,14 +583,13 @@ impl<'a> Simulation<'a> {
         let mut compute = Vec::new();
         let mut decision = Vec::new();
         let (mut iterations, mut messages, mut bytes) = (0u64, 0u64, 0u64);
-        for s in &mut self.slots {
+        for s in &mut self.drones {
             decision.extend_from_slice(&s.decision_ms);
-            if s.last_iteration > 0 {
-                s.compute_us.push(s.bucket_us);
-                s.bucket_us = 0.0;
+            if let Some(us) = s.onboard.running_iteration_us() {
+                s.compute_us.push(us);
             }
             compute.extend_from_slice(&s.compute_us);
-            let st = s.agent.stats();
+            let st = s.onboard.agent().stats();
             iterations += s.retired_iterations + st.iterations;
             messages += s.retired_messages + st.messages_sent;
             bytes += s.retired_bytes + st.bytes_sent;
@@ -686,10 +602,10 @@ impl<'a> Simulation<'a> {
             }
         };
         let final_teams = self
-            .slots
+            .drones
             .iter()
             .filter(|s| !s.crashed)
-            .map(|s| s.agent.team().0)
+            .map(|s| s.onboard.team().0)
             .collect::<BTreeSet<_>>()
             .len();
         let v = self.variant;
@@ -732,30 +648,17 @@ impl<'a> Simulation<'a> {
     }
 }
 
-/// The configuration of agent `id` in `variant` of `scenario`: the one place that turns
-/// a scenario into an [`AgentConfig`], shared by the embedded simulation and the agent
-/// peer, so that both run the same agent.
-pub fn agent_config(
-    scenario: &Scenario,
-    variant: Variant,
-    id: AgentId,
-    initial_team: Vec<AgentId>,
-    templates: formation::TemplateLibrary,
-) -> AgentConfig {
-    AgentConfig {
-        id,
-        swarm_id: scenario.swarm_id,
-        method: variant.method,
-        obstacle_consensus: variant.obstacle_consensus,
-        f_f: scenario.method.f_f,
-        round_duration: scenario.method.round_duration,
-        region: scenario.region_params(),
-        d_p: scenario.method.d_p,
-        formation: scenario.formation_settings(),
-        templates,
-        initial_team,
-        tuning: protocol::Tuning::default(),
-    }
+/// The onboard software of a drone set up by `setup`, as the embedded simulation runs
+/// it: sensing and all poses of an instant come at once at every planner instant, so a
+/// step never waits for poses, and the run measures live state instead of telemetry.
+fn onboard_of(setup: AgentSetup) -> Result<Onboard, SimError> {
+    let id = setup.config.id;
+    let mut config = OnboardConfig::new(setup.planner, setup.planner_rate, setup.slow_radius);
+    config.pose_wait = 0.0;
+    config.telemetry = false;
+    let agent = Agent::new(setup.config, setup.reference)
+        .map_err(|source| SimError::Agent { id, source })?;
+    Onboard::new(agent, config).map_err(|source| SimError::Onboard { id, source })
 }
 
 /// Motion steps per period of `rate` (validated to be whole).
@@ -803,10 +706,10 @@ impl TeamEvents {
 }
 
 /// Whether a team whose members are at `positions` is at its reference position `r`
-/// (see [`crate::scenario::GoalCriteria`]): its centroid within `centroid_tolerance`,
+/// (see [`scenario::GoalCriteria`]): its centroid within `centroid_tolerance`,
 /// every member within `agent_tolerance`.
 pub fn team_at_goal(
-    goal: &crate::scenario::GoalCriteria,
+    goal: &scenario::GoalCriteria,
     r: Vec3,
     positions: impl Iterator<Item = Vec3> + Clone,
 ) -> bool {
@@ -817,12 +720,12 @@ pub fn team_at_goal(
             .all(|p| (p - r).norm() <= goal.agent_tolerance)
 }
 
-/// Deadlock at `end` (see [`crate::scenario::GoalCriteria`]): some of the `teams`
+/// Deadlock at `end` (see [`scenario::GoalCriteria`]): some of the `teams`
 /// initial teams is not at its goal (`at_goal(k)`) and its centroid moved less than
 /// `deadlock_distance` over the samples of `history` (time, centroid per team) within the
 /// last `deadlock_window`.
 pub fn deadlocked(
-    goal: &crate::scenario::GoalCriteria,
+    goal: &scenario::GoalCriteria,
     end: f64,
     history: &[(f64, Vec<Vec3>)],
     teams: usize,

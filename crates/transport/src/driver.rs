@@ -1,63 +1,46 @@
-//! The async driver of one agent: Zenoh samples in, the sans-IO [`Agent`]'s outputs out.
+//! The async driver of one drone: Zenoh subscriptions into the [`Shell`], its
+//! publications out, and the shared clock. Everything the drone decides is in the
+//! `onboard` core; everything it decodes is in the shell; this is the I/O.
 //!
-//! The driver decides nothing about the method. It
-//!
-//! - hands the agent its radio messages: in [`RadioMode::Emulated`] only what the
-//!   emulator delivers on its own `radio/<id>/in`, in [`RadioMode::Direct`] (hardware)
-//!   every other agent's `radio/*/out`, the real radio deciding who hears what;
-//! - keeps the latest own pose and sensed obstacles (`world/pose/<id>`,
-//!   `world/sensed/<id>`) and the neighbours' poses (`world/pose/*`), and at the planner
-//!   rate hands the agent an `Observation` and publishes the local planner's velocity
-//!   towards the agent's target on `cmd/<id>/setpoint`, then its telemetry on
-//!   `telemetry/<id>` (team, members, target, the events since the last one, compute time,
-//!   counters);
-//! - forwards reference updates on `ref/all` and `ref/<its team>`;
-//! - reads the time from a [`ClockSource`]: the simulator's `world/clock` (simulated
-//!   seconds, possibly scaled against wall time, interpolated between samples) or system
-//!   time, and ticks the agent when the clock passes a time it asked for (`WakeAt`);
-//! - holds the liveliness token `alive/<id>` while it runs.
-//!
-//! A payload that does not decode, or decodes to non-finite numbers, is counted by
-//! channel and reason ([`DriverStats::dropped`]) and dropped; radio bytes are the agent's
-//! to decode, and it counts its own drops.
+//! - Radio: in [`RadioMode::Emulated`] only what the emulator delivers on its own
+//!   `radio/<id>/in`, in [`RadioMode::Direct`] (hardware) every other agent's
+//!   `radio/*/out`, the real radio deciding who hears what (and the core's software
+//!   range filter, on by default there, holding it to `r_C`).
+//! - The world: its own and the neighbours' poses (`world/pose/*`), its sensed obstacles
+//!   (`world/sensed/<id>`), reference updates on `ref/all` and `ref/<its team>`.
+//! - Out: `radio/<id>/out`, `cmd/<id>/setpoint` and `telemetry/<id>` at the planner
+//!   rate; the liveliness token `alive/<id>` while it runs.
+//! - Time from a [`ClockSource`]: the simulator's `world/clock` (simulated seconds,
+//!   possibly scaled against wall time, interpolated between samples), or system time
+//!   counted from the swarm's epoch in integer nanoseconds, so that the schedule's
+//!   float times stay small and exact enough (see [`scenario::MAX_SWARM_TIME_S`]).
 
-use std::collections::{BTreeMap, BTreeSet};
 use std::future::Future;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use geom::{ConvexPolytope3, Vec3};
-use planner::{Neighbour, Planner, PlannerObstacle, PlannerParams, preferred_velocity_to};
-use protocol::{Agent, AgentId, Event, Input, Output, SensedObstacle, Target, Time};
+use onboard::{Onboard, OnboardConfig, OnboardError};
+use protocol::{Agent, Time};
+use scenario::AgentSetup;
 use thiserror::Error;
-use tracing::{Instrument, debug, info, info_span, trace, warn};
+use tracing::{Instrument, debug, info, info_span, warn};
 use zenoh::Session;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::sample::Sample;
 
 use crate::keys::Keys;
-use crate::messages::{
-    self, Clock, MessageError, Pose, ReferenceUpdate, Sensed, Setpoint, Telemetry,
-};
-use crate::scenario::AgentSetup;
-
-/// Where the agent's radio messages come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum RadioMode {
-    /// The radio emulator relays: receive only on the own `radio/<id>/in`.
-    Emulated,
-    /// Hardware: receive every other agent's `radio/<id>/out` directly.
-    Direct,
-}
+use crate::messages::{self, Clock};
+use crate::shell::{DriverStats, Publication, RadioMode, Shell};
 
 /// Where the shared time comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ClockSource {
     /// The simulator's `world/clock`; nothing happens before its first sample.
     World,
-    /// System time (seconds since the Unix epoch), synchronised by the platform.
-    System,
+    /// System time (synchronised by the platform), as seconds since the swarm's epoch
+    /// (whole Unix seconds, the same on every drone).
+    System { epoch_unix_s: u64 },
 }
 
 /// How the driver runs.
@@ -66,92 +49,84 @@ pub struct DriverConfig {
     pub keys: Keys,
     pub radio: RadioMode,
     pub clock: ClockSource,
-    pub planner: PlannerParams,
-    /// Observations, setpoints and telemetry per second (of the shared clock).
-    pub planner_rate: f64,
-    /// Distance within which the planner slows down towards the target (m).
-    pub slow_radius: f64,
-    /// Poses older than this (s of the shared clock) are not used.
-    pub pose_timeout: f64,
-    /// At most this many events are kept for the next telemetry.
-    pub max_events_per_telemetry: usize,
+    pub onboard: OnboardConfig,
 }
 
 impl DriverConfig {
-    /// The driver of the agent set up by `setup`.
-    pub fn from_setup(setup: &AgentSetup, radio: RadioMode, clock: ClockSource) -> Self {
+    /// The driver of the drone set up by `setup`: on the system clock a planner step does
+    /// not wait for poses (motion capture streams them); in direct mode the software
+    /// range filter holds the radio to `r_C` unless `range_filter` is false.
+    pub fn from_setup(
+        setup: &AgentSetup,
+        radio: RadioMode,
+        clock: ClockSource,
+        range_filter: bool,
+    ) -> Self {
+        let mut onboard = OnboardConfig::new(setup.planner, setup.planner_rate, setup.slow_radius);
+        if matches!(clock, ClockSource::System { .. }) {
+            onboard.pose_wait = 0.0;
+        }
+        if radio == RadioMode::Direct && range_filter {
+            onboard.range_filter = Some(setup.radio_range);
+        }
         Self {
             keys: Keys::new(setup.config.swarm_id),
             radio,
             clock,
-            planner: setup.planner,
-            planner_rate: setup.planner_rate,
-            slow_radius: setup.slow_radius,
-            pose_timeout: 1.0,
-            max_events_per_telemetry: 256,
+            onboard,
         }
     }
 }
 
 #[derive(Debug, Error)]
 pub enum DriverError {
-    #[error("planner: {0}")]
-    Planner(String),
-    #[error("planner rate {0} Hz is not positive and finite")]
-    PlannerRate(f64),
-    #[error("declaring {what} on {key}: {reason}")]
+    #[error("onboard software")]
+    Onboard(#[source] OnboardError),
+    #[error(
+        "the system clock is {swarm_time_s:.0} s from the swarm's epoch {epoch_unix_s}: it must \
+         be between 0 and {max:.0} s (set a recent epoch, the same on every drone)",
+        max = scenario::MAX_SWARM_TIME_S
+    )]
+    ClockEpoch {
+        epoch_unix_s: u64,
+        swarm_time_s: f64,
+    },
+    #[error("declaring {what} on {key}")]
     Declare {
         what: &'static str,
         key: String,
-        reason: String,
+        #[source]
+        source: zenoh::Error,
     },
     #[error("the subscription to {0} closed")]
     SubscriptionClosed(String),
 }
 
-/// What the driver has done so far; readable while it runs through
-/// [`Driver::stats_handle`].
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct DriverStats {
-    pub ticks: u64,
-    pub observations: u64,
-    pub messages_in: u64,
-    pub messages_out: u64,
-    pub setpoints: u64,
-    pub telemetry: u64,
-    pub references: u64,
-    /// Inputs dropped by the driver, by `<channel>/<reason>` (e.g. `pose/malformed`).
-    pub dropped: BTreeMap<String, u64>,
-    /// Radio messages the agent dropped, by reason.
-    pub agent_dropped: BTreeMap<String, u64>,
-    /// Publications that failed.
-    pub publish_errors: u64,
-    pub iterations: u64,
-    pub team: u64,
-    pub members: Vec<AgentId>,
-    pub target: Option<Vec3>,
-    /// The agents whose poses are known.
-    pub neighbours_seen: BTreeSet<AgentId>,
+/// Seconds since `epoch_unix_s` of the Unix time `unix_ns`, from integer nanoseconds.
+pub fn swarm_time(unix_ns: i128, epoch_unix_s: u64) -> f64 {
+    let since = unix_ns - i128::from(epoch_unix_s) * 1_000_000_000;
+    // Whole seconds and the nanoseconds apart, so that the float is as exact as it can be.
+    (since.div_euclid(1_000_000_000) as f64) + (since.rem_euclid(1_000_000_000) as f64) * 1e-9
 }
 
-/// Runs one [`Agent`] on a Zenoh session (module doc).
+fn unix_ns() -> i128 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i128)
+}
+
+/// Runs one drone's onboard core on a Zenoh session (module doc).
 pub struct Driver {
-    agent: Agent,
-    planner: Planner,
+    shell: Shell,
     config: DriverConfig,
     shared: Arc<Mutex<DriverStats>>,
 }
 
 impl Driver {
     pub fn new(agent: Agent, config: DriverConfig) -> Result<Self, DriverError> {
-        if !(config.planner_rate.is_finite() && config.planner_rate > 0.0) {
-            return Err(DriverError::PlannerRate(config.planner_rate));
-        }
-        let planner =
-            Planner::new(config.planner).map_err(|e| DriverError::Planner(e.to_string()))?;
+        let core = Onboard::new(agent, config.onboard.clone()).map_err(DriverError::Onboard)?;
         Ok(Self {
-            agent,
-            planner,
+            shell: Shell::new(core, config.keys.clone(), config.radio),
             config,
             shared: Arc::new(Mutex::new(DriverStats::default())),
         })
@@ -169,16 +144,26 @@ impl Driver {
         session: &Session,
         shutdown: impl Future<Output = ()>,
     ) -> Result<DriverStats, DriverError> {
-        let span = info_span!("agent", agent = self.agent.id());
+        let span = info_span!("agent", agent = self.shell.id());
         self.run_inner(session, shutdown).instrument(span).await
     }
 
     async fn run_inner(
-        self,
+        mut self,
         session: &Session,
         shutdown: impl Future<Output = ()>,
     ) -> Result<DriverStats, DriverError> {
-        let id = self.agent.id();
+        let id = self.shell.id();
+        let mut clock = ClockState::new(self.config.clock);
+        if let ClockSource::System { epoch_unix_s } = self.config.clock {
+            let t = swarm_time(unix_ns(), epoch_unix_s);
+            if !(0.0..=scenario::MAX_SWARM_TIME_S).contains(&t) {
+                return Err(DriverError::ClockEpoch {
+                    epoch_unix_s,
+                    swarm_time_s: t,
+                });
+            }
+        }
         let keys = self.config.keys.clone();
         let radio_key = match self.config.radio {
             RadioMode::Emulated => keys.radio_in(id),
@@ -190,7 +175,7 @@ impl Driver {
         let ref_sub = subscribe(session, keys.reference_all()).await?;
         let clock_sub = match self.config.clock {
             ClockSource::World => Some(subscribe(session, keys.clock()).await?),
-            ClockSource::System => None,
+            ClockSource::System { .. } => None,
         };
         let io = Io {
             radio_out: publish(session, keys.radio_out(id), true).await?,
@@ -202,52 +187,74 @@ impl Driver {
             .liveliness()
             .declare_token(alive_key.clone())
             .await
-            .map_err(|e| DriverError::Declare {
+            .map_err(|source| DriverError::Declare {
                 what: "liveliness token",
                 key: alive_key.clone(),
-                reason: e.to_string(),
+                source,
             })?;
         info!(radio = ?self.config.radio, clock = ?self.config.clock, "agent running");
 
-        let mut state = State::new(self, io);
+        let shell = &mut self.shell;
         tokio::pin!(shutdown);
         let result = loop {
-            let sleep = state.time_to_next_deadline();
+            let sleep = time_to(&mut clock, shell.poll_timeout());
             tokio::select! {
                 biased;
                 () = &mut shutdown => break Ok(()),
                 s = recv_opt(clock_sub.as_ref()) => match s {
-                    Ok(s) => state.on_clock(&s),
+                    Ok(s) => clock.on_sample(&s, shell),
                     Err(()) => break Err(DriverError::SubscriptionClosed(keys.clock())),
                 },
                 s = radio_sub.recv_async() => match s {
-                    Ok(s) => state.on_radio(&s).await,
+                    Ok(s) => shell.on_radio(s.key_expr().as_str(), &s.payload().to_bytes(), clock.now()),
                     Err(_) => break Err(DriverError::SubscriptionClosed(radio_sub.key_expr().to_string())),
                 },
                 s = pose_sub.recv_async() => match s {
-                    Ok(s) => state.on_pose(&s),
+                    Ok(s) => shell.on_pose(s.key_expr().as_str(), &s.payload().to_bytes(), clock.now()),
                     Err(_) => break Err(DriverError::SubscriptionClosed(keys.pose_all())),
                 },
                 s = sensed_sub.recv_async() => match s {
-                    Ok(s) => state.on_sensed(&s),
+                    Ok(s) => shell.on_sensed(&s.payload().to_bytes(), clock.now()),
                     Err(_) => break Err(DriverError::SubscriptionClosed(keys.sensed(id))),
                 },
                 s = ref_sub.recv_async() => match s {
-                    Ok(s) => state.on_reference(&s).await,
+                    Ok(s) => shell.on_reference(s.key_expr().as_str(), &s.payload().to_bytes(), clock.now()),
                     Err(_) => break Err(DriverError::SubscriptionClosed(keys.reference_all())),
                 },
                 () = tokio::time::sleep(sleep) => {}
             }
-            state.on_time().await;
-            state.publish_stats();
+            if let Some(now) = clock.now() {
+                shell.tick_due(now);
+            }
+            io.put_all(shell).await;
+            publish_stats(&self.shared, shell);
         };
         if let Err(e) = token.undeclare().await {
             debug!(error = %e, "withdrawing the liveliness token");
         }
-        state.publish_stats();
-        info!(stats = ?state.stats, "agent stopped");
-        result.map(|()| state.stats)
+        let stats = publish_stats(&self.shared, shell);
+        info!(?stats, "agent stopped");
+        result.map(|()| stats)
     }
+}
+
+fn publish_stats(shared: &Mutex<DriverStats>, shell: &mut Shell) -> DriverStats {
+    let stats = shell.stats().clone();
+    // A poisoned lock only means a reader panicked; the counters are still valid.
+    let mut guard = shared.lock().unwrap_or_else(|e| e.into_inner());
+    guard.clone_from(&stats);
+    stats
+}
+
+/// Wall time until the shared-clock time `deadline`, at most 100 ms (then the loop looks
+/// again: clock samples may have changed the scale).
+fn time_to(clock: &mut ClockState, deadline: Option<Time>) -> Duration {
+    const IDLE: Duration = Duration::from_millis(100);
+    let (Some(now), Some(deadline)) = (clock.now(), deadline) else {
+        return IDLE;
+    };
+    let wall = (deadline - now).max(0.0) / clock.scale();
+    Duration::from_secs_f64(wall.min(IDLE.as_secs_f64()))
 }
 
 async fn subscribe(
@@ -257,10 +264,10 @@ async fn subscribe(
     session
         .declare_subscriber(key.clone())
         .await
-        .map_err(|e| DriverError::Declare {
+        .map_err(|source| DriverError::Declare {
             what: "subscriber",
             key,
-            reason: e.to_string(),
+            source,
         })
 }
 
@@ -273,10 +280,10 @@ async fn publish(
         .declare_publisher(key.clone())
         .express(express)
         .await
-        .map_err(|e| DriverError::Declare {
+        .map_err(|source| DriverError::Declare {
             what: "publisher",
             key,
-            reason: e.to_string(),
+            source,
         })
 }
 
@@ -294,6 +301,24 @@ struct Io {
     telemetry: Publisher<'static>,
 }
 
+impl Io {
+    /// Puts everything the shell queued, in order.
+    async fn put_all(&self, shell: &mut Shell) {
+        let outbox: Vec<Publication> = shell.outbox().collect();
+        for publication in outbox {
+            let (publisher, bytes, what) = match publication {
+                Publication::Radio(b) => (&self.radio_out, b, "a radio message"),
+                Publication::Setpoint(b) => (&self.setpoint, b, "the setpoint"),
+                Publication::Telemetry(b) => (&self.telemetry, b, "telemetry"),
+            };
+            if let Err(e) = publisher.put(bytes).await {
+                shell.publish_failed();
+                warn!(error = %e, "publishing {what}");
+            }
+        }
+    }
+}
+
 /// The shared time as the driver sees it.
 #[derive(Debug)]
 struct ClockState {
@@ -305,11 +330,17 @@ struct ClockState {
 }
 
 impl ClockState {
+    fn new(source: ClockSource) -> Self {
+        Self {
+            source,
+            anchor: None,
+            last: f64::NEG_INFINITY,
+        }
+    }
+
     fn now(&mut self) -> Option<Time> {
         let t = match self.source {
-            ClockSource::System => SystemTime::now()
-                .duration_since(UNIX_EPOCH)
-                .map_or(0.0, |d| d.as_secs_f64()),
+            ClockSource::System { epoch_unix_s } => swarm_time(unix_ns(), epoch_unix_s),
             ClockSource::World => {
                 let (clock, at) = self.anchor?;
                 clock.time + clock.scale * at.elapsed().as_secs_f64()
@@ -323,497 +354,22 @@ impl ClockState {
     fn scale(&self) -> f64 {
         self.anchor.map_or(1.0, |(c, _)| c.scale)
     }
-}
 
-/// Shared-clock seconds a planner step waits for the own pose of its instant.
-const POSE_WAIT: f64 = 0.05;
-/// Radio messages held back while a planner step waits, at most (beyond: dropped and
-/// counted; a round's messages of a large team fit many times).
-const MAX_HELD_RADIO: usize = 4096;
-/// Clock times this close count as equal (float noise of `k * period`).
-const TIME_TOL: f64 = 1e-9;
-
-/// The first multiple of `period` at or after `t`.
-fn next_multiple(t: f64, period: f64) -> f64 {
-    let k = (t / period - TIME_TOL).ceil();
-    k * period
-}
-
-/// A neighbour's pose as last received.
-#[derive(Debug, Clone, Copy)]
-struct Known {
-    pose: Pose,
-}
-
-struct State {
-    agent: Agent,
-    planner: Planner,
-    config: DriverConfig,
-    io: Io,
-    shared: Arc<Mutex<DriverStats>>,
-    stats: DriverStats,
-    clock: ClockState,
-    started: bool,
-    /// Requested wake-ups, as the bits of non-negative finite times (ordered like them).
-    wakes: BTreeSet<u64>,
-    next_plan: Option<Time>,
-    own_pose: Option<Pose>,
-    /// Radio messages that arrived while the planner step was waiting for its poses.
-    held_radio: Vec<Vec<u8>>,
-    sensed: Option<(Sensed, Vec<ConvexPolytope3>)>,
-    poses: BTreeMap<AgentId, Known>,
-    target: Option<Target>,
-    events: Vec<Event>,
-    events_lost: u64,
-    /// Compute time of the current iteration so far and of the last complete one (µs).
-    bucket_us: f64,
-    last_compute_us: f64,
-    last_iteration: u64,
-}
-
-impl State {
-    fn new(driver: Driver, io: Io) -> Self {
-        let clock = ClockState {
-            source: driver.config.clock,
-            anchor: None,
-            last: f64::NEG_INFINITY,
-        };
-        Self {
-            agent: driver.agent,
-            planner: driver.planner,
-            config: driver.config,
-            io,
-            shared: driver.shared,
-            stats: DriverStats::default(),
-            clock,
-            started: false,
-            wakes: BTreeSet::new(),
-            next_plan: None,
-            own_pose: None,
-            held_radio: Vec::new(),
-            sensed: None,
-            poses: BTreeMap::new(),
-            target: None,
-            events: Vec::new(),
-            events_lost: 0,
-            bucket_us: 0.0,
-            last_compute_us: 0.0,
-            last_iteration: 0,
-        }
-    }
-
-    fn drop_input(&mut self, channel: &str, reason: &str) {
-        debug!(channel, reason, "dropped input");
-        *self
-            .stats
-            .dropped
-            .entry(format!("{channel}/{reason}"))
-            .or_default() += 1;
-    }
-
-    fn drop_message(&mut self, channel: &str, e: &MessageError) {
-        let reason = match e {
-            MessageError::Oversized(_) => "oversized",
-            MessageError::Empty => "empty",
-            MessageError::WrongVersion(_) => "wrong_version",
-            MessageError::Malformed(_) => "malformed",
-            MessageError::NonFinite(_) => "non_finite",
-        };
-        self.drop_input(channel, reason);
-    }
-
-    /// Wall time until the earliest of the next wake-up and the next planner step, at
-    /// most 100 ms (then the loop looks again: clock samples may have changed the scale).
-    fn time_to_next_deadline(&mut self) -> Duration {
-        const IDLE: Duration = Duration::from_millis(100);
-        let Some(now) = self.clock.now() else {
-            return IDLE;
-        };
-        // A planner step past due is waiting for its pose (see `on_time`): until then
-        // it holds the wake-ups at or after it.
-        let waiting = self.next_plan.filter(|&at| at <= now);
-        let plan = self.next_plan.map(|at| match waiting {
-            Some(_) => at + POSE_WAIT,
-            None => at,
-        });
-        let wake = self
-            .wakes
-            .first()
-            .map(|&b| f64::from_bits(b))
-            .filter(|&w| waiting.is_none_or(|at| w < at - TIME_TOL));
-        let deadline = match (wake, plan) {
-            (Some(a), Some(b)) => a.min(b),
-            (a, b) => match a.or(b) {
-                Some(d) => d,
-                None => return IDLE,
-            },
-        };
-        let wall = (deadline - now).max(0.0) / self.clock.scale();
-        Duration::from_secs_f64(wall.min(IDLE.as_secs_f64()))
-    }
-
-    fn on_clock(&mut self, sample: &Sample) {
+    fn on_sample(&mut self, sample: &Sample, shell: &mut Shell) {
         let bytes = sample.payload().to_bytes();
         match messages::decode::<Clock>(&bytes).and_then(|c| c.check().map(|()| c)) {
             Ok(clock) => {
-                if clock.time + 1.0 < self.clock.last {
+                if clock.time + 1.0 < self.last {
                     warn!(
                         time = clock.time,
-                        last = self.clock.last,
+                        last = self.last,
                         "world clock went back; holding time until it catches up"
                     );
                 }
-                self.clock.anchor = Some((clock, Instant::now()));
+                self.anchor = Some((clock, Instant::now()));
             }
-            Err(e) => self.drop_message("clock", &e),
+            Err(e) => shell.drop_input("clock", e.reason()),
         }
-    }
-
-    async fn on_radio(&mut self, sample: &Sample) {
-        let id = self.agent.id();
-        if self.config.radio == RadioMode::Direct {
-            match self.config.keys.agent_of(sample.key_expr().as_str()) {
-                Some(from) if from == id => return, // our own broadcast
-                Some(_) => {}
-                None => {
-                    self.drop_input("radio", "bad_key");
-                    return;
-                }
-            }
-        }
-        let Some(now) = self.clock.now() else {
-            self.drop_input("radio", "no_clock");
-            return;
-        };
-        let bytes = sample.payload().to_bytes();
-        self.stats.messages_in += 1;
-        // A planner step past due waits for its poses (see `on_time`): a neighbour's
-        // message must not start the agent's epoch on the observation before it.
-        if self.next_plan.is_some_and(|at| at <= now) {
-            if self.held_radio.len() < MAX_HELD_RADIO {
-                self.held_radio.push(bytes.into_owned());
-            } else {
-                self.drop_input("radio", "held_overflow");
-            }
-            return;
-        }
-        self.handle(now, Input::Message { now, bytes: &bytes })
-            .await;
-    }
-
-    /// The radio messages held back by a waiting planner step, in arrival order.
-    async fn release_radio(&mut self, now: Time) {
-        let held = std::mem::take(&mut self.held_radio);
-        for bytes in &held {
-            self.handle(now, Input::Message { now, bytes }).await;
-        }
-        self.held_radio = held;
-        self.held_radio.clear();
-    }
-
-    fn on_pose(&mut self, sample: &Sample) {
-        let Some(from) = self.config.keys.agent_of(sample.key_expr().as_str()) else {
-            self.drop_input("pose", "bad_key");
-            return;
-        };
-        let bytes = sample.payload().to_bytes();
-        let pose = match messages::decode::<Pose>(&bytes).and_then(|p| p.check().map(|()| p)) {
-            Ok(p) => p,
-            Err(e) => return self.drop_message("pose", &e),
-        };
-        if from == self.agent.id() {
-            self.own_pose = Some(pose);
-        } else {
-            self.stats.neighbours_seen.insert(from);
-            self.poses.insert(from, Known { pose });
-        }
-    }
-
-    fn on_sensed(&mut self, sample: &Sample) {
-        let bytes = sample.payload().to_bytes();
-        let sensed = match messages::decode::<Sensed>(&bytes).and_then(|s| s.check().map(|()| s)) {
-            Ok(s) => s,
-            Err(e) => return self.drop_message("sensed", &e),
-        };
-        let mut shapes = Vec::with_capacity(sensed.obstacles.len());
-        for o in &sensed.obstacles {
-            match ConvexPolytope3::from_vertices(&o.vertices) {
-                Ok(shape) => shapes.push(shape),
-                Err(_) => return self.drop_input("sensed", "degenerate_obstacle"),
-            }
-        }
-        self.sensed = Some((sensed, shapes));
-    }
-
-    async fn on_reference(&mut self, sample: &Sample) {
-        let key = sample.key_expr().as_str();
-        let team = self.agent.team().0.0;
-        let Some(which) = key.rsplit('/').next() else {
-            return;
-        };
-        if which != "all" && which.parse::<u64>().ok() != Some(team) {
-            return; // another team's reference
-        }
-        let bytes = sample.payload().to_bytes();
-        let update = match messages::decode::<ReferenceUpdate>(&bytes) {
-            Ok(u) => u,
-            Err(e) => return self.drop_message("ref", &e),
-        };
-        let Some(now) = self.clock.now() else {
-            self.drop_input("ref", "no_clock");
-            return;
-        };
-        if !update
-            .reference
-            .position_at(now)
-            .iter()
-            .all(|x| x.is_finite())
-        {
-            return self.drop_input("ref", "non_finite");
-        }
-        info!(?update.reference, "new reference");
-        self.stats.references += 1;
-        self.handle(now, Input::Reference(&update.reference)).await;
-    }
-
-    /// Runs the planner step when it is due, then ticks the agent for passed wake-ups.
-    ///
-    /// Planner steps fall on multiples of the planner period of the shared clock, so
-    /// that every agent observes at the same instants, the epoch starts among them, as
-    /// in the embedded simulator. On the world's clock a step waits for the poses of its
-    /// instant, its own and its neighbours' (at most [`POSE_WAIT`] of the clock), so
-    /// that the planner sees the world the embedded simulator's would, and wake-ups at or after it
-    /// wait for the step: an iteration starts from the observation of its own instant,
-    /// not from one a planner period old.
-    async fn on_time(&mut self) {
-        let Some(now) = self.clock.now() else {
-            return;
-        };
-        let period = 1.0 / self.config.planner_rate;
-        if !self.started {
-            // The first planner step is the instant just passed (if its poses are still
-            // to come) or the next one; the agent starts with its observation, as in the
-            // embedded simulator, not with an epoch begun blind.
-            self.started = true;
-            self.next_plan = Some(next_multiple(now - POSE_WAIT, period));
-            debug!(now, "clock known: starting");
-        }
-        let mut hold = f64::INFINITY;
-        if let Some(at) = self.next_plan
-            && at <= now
-        {
-            // The world of this instant: the own pose and every neighbour's still heard
-            // of (the world sends them all at once; a pose a timeout old is gone).
-            let timeout = self.config.pose_timeout;
-            let pose_in = self.own_pose.is_some_and(|p| p.time >= at - TIME_TOL)
-                && self
-                    .poses
-                    .values()
-                    .filter(|k| at - k.pose.time <= timeout)
-                    .all(|k| k.pose.time >= at - TIME_TOL);
-            let waited = self.config.clock == ClockSource::System || now >= at + POSE_WAIT;
-            if pose_in || waited {
-                let next = at + period;
-                self.next_plan = Some(if next <= now {
-                    next_multiple(now, period)
-                } else {
-                    next
-                });
-                self.plan_step(now).await;
-                self.release_radio(now).await;
-            } else {
-                hold = at;
-            }
-        }
-        let mut due = false;
-        while let Some(&b) = self.wakes.first() {
-            let at = f64::from_bits(b);
-            if at > now || at >= hold - TIME_TOL {
-                break;
-            }
-            self.wakes.pop_first();
-            due = true;
-        }
-        if due {
-            self.stats.ticks += 1;
-            self.handle(now, Input::Tick { now }).await;
-        }
-    }
-
-    /// Observation, local planner, setpoint and telemetry (design: the planner rate is
-    /// the observation rate, as in the embedded simulator).
-    async fn plan_step(&mut self, now: Time) {
-        let Some(me) = self.own_pose else {
-            trace!("no pose yet");
-            return;
-        };
-        let sensed: Vec<SensedObstacle> = self
-            .sensed
-            .as_ref()
-            .map(|(s, _)| s.obstacles.clone())
-            .unwrap_or_default();
-        self.stats.observations += 1;
-        self.handle(
-            now,
-            Input::Observation {
-                now,
-                position: me.position,
-                velocity: me.velocity,
-                sensed: &sensed,
-            },
-        )
-        .await;
-
-        let params = *self.planner.params();
-        let preferred = self.target.as_ref().map_or(Vec3::zeros(), |t| {
-            preferred_velocity_to(
-                me.position,
-                t.position,
-                params.max_speed,
-                self.config.slow_radius,
-            )
-        });
-        let neighbours: Vec<Neighbour> = self
-            .poses
-            .values()
-            .filter(|k| now - k.pose.time <= self.config.pose_timeout)
-            .map(|k| Neighbour {
-                // Poses come at the planner rate, and a neighbour's pose of this instant
-                // may still be on its way: where it is now, by its last velocity.
-                position: k.pose.position_at(now),
-                velocity: k.pose.velocity,
-                radius: params.radius,
-            })
-            .filter(|n| (n.position - me.position).norm() <= params.neighbour_distance)
-            .collect();
-        let obstacles: Vec<PlannerObstacle<'_>> = self
-            .sensed
-            .as_ref()
-            .map(|(s, shapes)| {
-                s.obstacles
-                    .iter()
-                    .zip(shapes)
-                    .map(|(o, shape)| PlannerObstacle {
-                        shape,
-                        velocity: o.velocity,
-                    })
-                    .collect()
-            })
-            .unwrap_or_default();
-        let velocity =
-            self.planner
-                .plan(me.position, me.velocity, preferred, &neighbours, &obstacles);
-        let setpoint = Setpoint {
-            time: now,
-            velocity,
-            target: self.target.as_ref().map(|t| t.position),
-        };
-        match self.io.setpoint.put(messages::encode(&setpoint)).await {
-            Ok(()) => self.stats.setpoints += 1,
-            Err(e) => {
-                self.stats.publish_errors += 1;
-                warn!(error = %e, "publishing the setpoint");
-            }
-        }
-        self.publish_telemetry(now).await;
-    }
-
-    async fn publish_telemetry(&mut self, now: Time) {
-        let (team, members) = self.agent.team();
-        let agent_stats = self.agent.stats();
-        let mut dropped = self.stats.dropped.clone();
-        for (reason, n) in &agent_stats.dropped {
-            *dropped.entry(format!("radio/{reason}")).or_default() += n;
-        }
-        if self.events_lost > 0 {
-            dropped.insert("telemetry/events_lost".into(), self.events_lost);
-        }
-        let telemetry = Telemetry {
-            time: now,
-            agent: self.agent.id(),
-            team: team.0,
-            members: members.to_vec(),
-            target: self.target.as_ref().map(|t| t.position),
-            in_region: self.target.as_ref().is_some_and(|t| t.in_region),
-            events: std::mem::take(&mut self.events),
-            compute_us: self.last_compute_us,
-            decision_delay: agent_stats.last_decision_delay,
-            messages_sent: agent_stats.messages_sent,
-            bytes_sent: agent_stats.bytes_sent,
-            iterations: agent_stats.iterations,
-            messages_received: agent_stats.messages_received,
-            dropped,
-        };
-        match self.io.telemetry.put(messages::encode(&telemetry)).await {
-            Ok(()) => self.stats.telemetry += 1,
-            Err(e) => {
-                self.stats.publish_errors += 1;
-                warn!(error = %e, "publishing telemetry");
-            }
-        }
-    }
-
-    /// Hands `input` to the agent, timing it, and carries out its outputs.
-    async fn handle(&mut self, now: Time, input: Input<'_>) {
-        let start = Instant::now();
-        self.agent.handle(input);
-        let elapsed_us = start.elapsed().as_secs_f64() * 1e6;
-        let iterations = self.agent.stats().iterations;
-        if iterations > self.last_iteration {
-            if self.last_iteration > 0 {
-                self.last_compute_us = self.bucket_us;
-            }
-            self.bucket_us = elapsed_us;
-            self.last_iteration = iterations;
-        } else {
-            self.bucket_us += elapsed_us;
-        }
-        while let Some(out) = self.agent.poll_output() {
-            match out {
-                Output::Send { bytes } => match self.io.radio_out.put(bytes).await {
-                    Ok(()) => self.stats.messages_out += 1,
-                    Err(e) => {
-                        self.stats.publish_errors += 1;
-                        warn!(error = %e, "publishing a radio message");
-                    }
-                },
-                Output::Target(t) => {
-                    trace!(target = ?t.position, team = t.team.0, "target");
-                    self.target = Some(t);
-                }
-                Output::WakeAt(at) => {
-                    if at.is_finite() {
-                        self.wakes.insert(at.max(now).max(0.0).to_bits());
-                    }
-                }
-                Output::Event(event) => {
-                    match &event {
-                        Event::Dropped { .. } | Event::Avoidance { .. } => {
-                            trace!(?event, "event")
-                        }
-                        _ => info!(?event, "event"),
-                    }
-                    if self.events.len() < self.config.max_events_per_telemetry {
-                        self.events.push(event);
-                    } else {
-                        self.events_lost += 1;
-                    }
-                }
-            }
-        }
-    }
-
-    fn publish_stats(&mut self) {
-        let (team, members) = self.agent.team();
-        let agent_stats = self.agent.stats();
-        self.stats.iterations = agent_stats.iterations;
-        self.stats.agent_dropped = agent_stats.dropped.clone();
-        self.stats.team = team.0;
-        self.stats.members = members.to_vec();
-        self.stats.target = self.target.as_ref().map(|t| t.position);
-        // A poisoned lock only means a reader panicked; the counters are still valid.
-        let mut shared = self.shared.lock().unwrap_or_else(|e| e.into_inner());
-        shared.clone_from(&self.stats);
     }
 }
 
@@ -822,12 +378,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn planner_steps_fall_on_multiples_of_the_period() {
-        assert_eq!(next_multiple(0.0, 0.2), 0.0);
-        assert!((next_multiple(0.01, 0.2) - 0.2).abs() < 1e-12);
-        assert!((next_multiple(3.19, 0.2) - 3.2).abs() < 1e-12);
-        // k * period with float noise just above the multiple is that multiple.
-        let t = 7.0 * 0.2 + 1e-12;
-        assert!((next_multiple(t, 0.2) - 1.4).abs() < 1e-9);
+    fn swarm_time_counts_from_the_epoch_in_whole_nanoseconds() {
+        let epoch = 1_797_638_400; // 2026-12-17
+        let ns = i128::from(epoch) * 1_000_000_000 + 3_600 * 1_000_000_000 + 250_000_000;
+        assert_eq!(swarm_time(ns, epoch), 3600.25);
+        assert_eq!(swarm_time(i128::from(epoch) * 1_000_000_000, epoch), 0.0);
+        assert!(swarm_time(ns - 7_200 * 1_000_000_000, epoch) < 0.0);
     }
 }

@@ -5,10 +5,10 @@
 //! ([`keys`]), the messages of the world and the command channel ([`messages`]; the
 //! radio carries the protocol crate's own envelope, untouched), opening sessions from
 //! the JSON5 configurations in `configs/zenoh/` with command-line endpoint overrides
-//! ([`session`]), one agent's configuration from a scenario file as the embedded
-//! simulator builds it ([`scenario`]), and the async [`driver`] that runs one sans-IO
-//! [`protocol::Agent`] and its local planner on tokio; and the CPU time of a peer process
-//! ([`cpu`]), which `swarm run --zenoh` reports.
+//! ([`session`]), the [`shell`] that turns samples into inputs of one drone's sans-IO
+//! `onboard` core and its outputs into publications, and the async [`driver`] that
+//! runs that shell on tokio; and the CPU time of a peer process ([`cpu`]), which
+//! `swarm run --zenoh` reports.
 //!
 //! It does not decide anything about the method: the agent does. It does not model the
 //! radio: in emulated mode the `net-emulator` peer does, on hardware the real radio.
@@ -17,12 +17,12 @@ pub mod cpu;
 pub mod driver;
 pub mod keys;
 pub mod messages;
-pub mod scenario;
 pub mod session;
+pub mod shell;
 
-pub use driver::{ClockSource, Driver, DriverConfig, DriverError, DriverStats, RadioMode};
-pub use scenario::{AgentSetup, SetupError, agent_setup};
+pub use driver::{ClockSource, Driver, DriverConfig, DriverError, swarm_time};
 pub use session::{SessionError, SessionOverrides};
+pub use shell::{DriverStats, Publication, RadioMode, Shell};
 
 /// Logs of a peer binary to standard error, filtered by `RUST_LOG` (default: info, and
 /// Zenoh's own at warn).

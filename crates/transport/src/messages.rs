@@ -19,13 +19,7 @@ pub struct Clock {
     pub scale: f64,
 }
 
-/// A drone's true pose at `time`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Pose {
-    pub time: Time,
-    pub position: Vec3,
-    pub velocity: Vec3,
-}
+pub use onboard::{MAX_POSE_EXTRAPOLATION, Pose, Setpoint, Telemetry};
 
 /// The obstacles a drone senses at `time` (within `r_B`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,45 +28,10 @@ pub struct Sensed {
     pub obstacles: Vec<SensedObstacle>,
 }
 
-/// A velocity setpoint from the local planner, with the target it steers to.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Setpoint {
-    pub time: Time,
-    pub velocity: Vec3,
-    pub target: Option<Vec3>,
-}
-
 /// A new reference for a team (or all).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReferenceUpdate {
     pub reference: Reference,
-}
-
-/// What an agent reports about itself.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Telemetry {
-    pub time: Time,
-    pub agent: AgentId,
-    pub team: u64,
-    pub members: Vec<AgentId>,
-    pub target: Option<Vec3>,
-    pub in_region: bool,
-    /// Events since the last telemetry, as the protocol reports them.
-    pub events: Vec<protocol::Event>,
-    /// Compute time of the agent's last iteration (µs).
-    pub compute_us: f64,
-    /// Shared-clock seconds from the start of the last decided epoch to its decision
-    /// (the latency of one iteration: three floods and the computations).
-    pub decision_delay: Option<f64>,
-    pub messages_sent: u64,
-    pub bytes_sent: u64,
-    /// Iterations the agent has run.
-    pub iterations: u64,
-    /// Radio messages handed to the agent.
-    pub messages_received: u64,
-    /// Dropped inputs by `<channel>/<reason>`: the driver's (`pose/malformed`, ...) and
-    /// the agent's own radio drops (`radio/Malformed`, ...).
-    pub dropped: std::collections::BTreeMap<String, u64>,
 }
 
 /// A live fault for the emulator (`swarm fault ...`).
@@ -95,8 +54,21 @@ pub enum MessageError {
     WrongVersion(u8),
     #[error("malformed message: {0}")]
     Malformed(String),
-    #[error("non-finite value in {0}")]
-    NonFinite(&'static str),
+    #[error(transparent)]
+    NonFinite(#[from] onboard::NonFinite),
+}
+
+impl MessageError {
+    /// The reason as the drop counters name it (`<channel>/<reason>`).
+    pub fn reason(&self) -> &'static str {
+        match self {
+            Self::Oversized(_) => "oversized",
+            Self::Empty => "empty",
+            Self::WrongVersion(_) => "wrong_version",
+            Self::Malformed(_) => "malformed",
+            Self::NonFinite(_) => "non_finite",
+        }
+    }
 }
 
 /// Encodes `value` behind the format version.
@@ -123,27 +95,6 @@ fn finite(v: &Vec3) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
-/// A pose is carried forward by its velocity at most this long (s), so that a stale one
-/// is not flown off to infinity.
-pub const MAX_POSE_EXTRAPOLATION: f64 = 0.5;
-
-impl Pose {
-    /// The drone's position at `t`: carried forward by the pose's velocity from its time
-    /// (at most [`MAX_POSE_EXTRAPOLATION`]); a pose from after `t` is taken as it is.
-    pub fn position_at(&self, t: f64) -> Vec3 {
-        let ahead = (t - self.time).clamp(0.0, MAX_POSE_EXTRAPOLATION);
-        self.position + self.velocity * ahead
-    }
-
-    pub fn check(&self) -> Result<(), MessageError> {
-        if self.time.is_finite() && finite(&self.position) && finite(&self.velocity) {
-            Ok(())
-        } else {
-            Err(MessageError::NonFinite("pose"))
-        }
-    }
-}
-
 impl Sensed {
     pub fn check(&self) -> Result<(), MessageError> {
         let ok = self.time.is_finite()
@@ -154,20 +105,7 @@ impl Sensed {
         if ok {
             Ok(())
         } else {
-            Err(MessageError::NonFinite("sensed obstacles"))
-        }
-    }
-}
-
-impl Setpoint {
-    pub fn check(&self) -> Result<(), MessageError> {
-        if self.time.is_finite()
-            && finite(&self.velocity)
-            && self.target.as_ref().is_none_or(finite)
-        {
-            Ok(())
-        } else {
-            Err(MessageError::NonFinite("setpoint"))
+            Err(onboard::NonFinite("sensed obstacles").into())
         }
     }
 }
@@ -177,7 +115,7 @@ impl Clock {
         if self.time.is_finite() && self.scale.is_finite() && self.scale > 0.0 {
             Ok(())
         } else {
-            Err(MessageError::NonFinite("clock"))
+            Err(onboard::NonFinite("clock").into())
         }
     }
 }

@@ -12,12 +12,13 @@ use std::time::{Duration, Instant};
 
 use geom::Vec3;
 use protocol::{Agent, AgentId};
+use scenario::agent_setup;
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 use transport::keys::Keys;
 use transport::messages::{self, Clock, Pose, Sensed, Setpoint, Telemetry};
 use transport::session::{self, SessionOverrides};
-use transport::{ClockSource, Driver, DriverConfig, DriverStats, RadioMode, agent_setup};
+use transport::{ClockSource, Driver, DriverConfig, DriverStats, RadioMode};
 use zenoh::Session;
 use zenoh::sample::SampleKind;
 
@@ -58,9 +59,9 @@ async fn open_peer(hub: u16) -> Session {
         .expect("open a peer session")
 }
 
-fn quick_scenario() -> sim::Scenario {
+fn quick_scenario() -> scenario::Scenario {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/scenarios/quick.toml");
-    sim::Scenario::from_toml_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    scenario::Scenario::from_toml_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 struct Running {
@@ -91,7 +92,7 @@ impl Running {
 async fn start_agent(hub: u16, id: AgentId, radio: RadioMode) -> Running {
     let scenario = quick_scenario();
     let setup = agent_setup(&scenario, 0, id).unwrap();
-    let config = DriverConfig::from_setup(&setup, radio, ClockSource::World);
+    let config = DriverConfig::from_setup(&setup, radio, ClockSource::World, true);
     let agent = Agent::new(setup.config, setup.reference).unwrap();
     let driver = Driver::new(agent, config).unwrap();
     let stats = driver.stats_handle();

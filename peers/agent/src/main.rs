@@ -1,19 +1,24 @@
 //! `swarm-agent`: one drone's agent as a Zenoh peer, the binary a companion computer runs.
 //!
-//! It reads the scenario (the same TOML files the embedded simulator runs) for the
-//! agent's configuration, its initial team and reference and the planner settings, opens
-//! a Zenoh session from a JSON5 config, and runs the `transport` driver until SIGTERM or
-//! SIGINT, then withdraws its liveliness token and closes the session.
+//! It configures itself from its own agent file (`--config`, see `configs/agents/`) or
+//! from a scenario (the same TOML files the embedded simulator runs) for the agent's
+//! configuration, its initial team and reference and the planner settings, opens a Zenoh
+//! session from a JSON5 config, and runs the `transport` driver around the `onboard`
+//! core until SIGTERM or SIGINT, then withdraws its liveliness token and closes the
+//! session.
 //!
 //! ```text
 //! swarm-agent --id 1 --scenario configs/scenarios/quick.toml \
 //!     --zenoh-config configs/zenoh/loopback.json5 --connect tcp/127.0.0.1:7447
+//! swarm-agent --config configs/agents/agent-0.toml --direct --clock system \
+//!     --zenoh-config configs/zenoh/lan.json5
 //! ```
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::Parser;
+use scenario::{AgentFile, Scenario};
 use tracing::info;
 use transport::{ClockSource, Driver, DriverConfig, RadioMode, SessionOverrides};
 
@@ -24,18 +29,21 @@ use transport::{ClockSource, Driver, DriverConfig, RadioMode, SessionOverrides};
     about = "One drone's formation agent as a Zenoh peer"
 )]
 struct Args {
+    /// The drone's own agent file (TOML): everything it needs, no scenario.
+    #[arg(long, conflicts_with_all = ["scenario", "id", "variant"])]
+    config: Option<PathBuf>,
     /// The agent's id (as in the scenario's `[[agents]]`).
-    #[arg(long)]
-    id: u32,
+    #[arg(long, required_unless_present = "config")]
+    id: Option<u32>,
     /// The scenario file (TOML).
-    #[arg(long)]
-    scenario: PathBuf,
+    #[arg(long, required_unless_present = "config")]
+    scenario: Option<PathBuf>,
     /// The Zenoh configuration (JSON5), e.g. configs/zenoh/loopback.json5.
     #[arg(long)]
     zenoh_config: PathBuf,
     /// The scenario's variant (index into its sweep).
-    #[arg(long, default_value_t = 0)]
-    variant: usize,
+    #[arg(long)]
+    variant: Option<usize>,
     /// Receive radio messages from the emulator on `radio/<id>/in` (the default).
     #[arg(long, conflicts_with = "direct")]
     emulated: bool,
@@ -45,6 +53,15 @@ struct Args {
     /// Where time comes from: the simulator's `world/clock`, or system time (hardware).
     #[arg(long, value_enum, default_value_t = ClockArg::World)]
     clock: ClockArg,
+    /// The swarm's epoch for `--clock system`: whole Unix seconds, the same on every drone
+    /// and within about 24 days before the flight (default: the agent file's
+    /// `[clock] epoch`).
+    #[arg(long)]
+    epoch: Option<u64>,
+    /// In direct mode, take radio messages from any distance: no software filter at the
+    /// method's `r_C` from the senders' last poses.
+    #[arg(long)]
+    no_range_filter: bool,
     /// A restart: the agent has lost its memory and starts alone in its own team, as the
     /// embedded simulation restarts a crashed agent; it rejoins by merging.
     #[arg(long)]
@@ -68,14 +85,32 @@ async fn main() -> Result<()> {
     transport::init_logging();
     let args = Args::parse();
 
-    let text = std::fs::read_to_string(&args.scenario)
-        .with_context(|| format!("reading {}", args.scenario.display()))?;
-    let scenario = sim::Scenario::from_toml_str(&text)
-        .with_context(|| format!("scenario {}", args.scenario.display()))?;
-    let mut setup = transport::agent_setup(&scenario, args.variant, args.id)
-        .with_context(|| format!("agent {} of {}", args.id, args.scenario.display()))?;
+    let (mut setup, name, file_epoch) = match (&args.config, &args.scenario, args.id) {
+        (Some(path), _, _) => {
+            let file = AgentFile::from_toml_str(&read(path)?)
+                .with_context(|| format!("agent file {}", path.display()))?;
+            let setup = file
+                .setup()
+                .with_context(|| format!("agent file {}", path.display()))?;
+            (
+                setup,
+                path.display().to_string(),
+                file.clock.map(|c| c.epoch),
+            )
+        }
+        (None, Some(path), Some(id)) => {
+            let scenario = Scenario::from_toml_str(&read(path)?)
+                .with_context(|| format!("scenario {}", path.display()))?;
+            let setup = scenario::agent_setup(&scenario, args.variant.unwrap_or(0), id)
+                .with_context(|| format!("agent {id} of {}", path.display()))?;
+            (setup, scenario.name.clone(), None)
+        }
+        // clap requires `--scenario` and `--id` without `--config`.
+        _ => bail!("give --config FILE, or --scenario FILE and --id N"),
+    };
+    let id = setup.config.id;
     if args.rejoin {
-        setup.config.initial_team = vec![args.id];
+        setup.config.initial_team = vec![id];
     }
     let radio = if args.direct {
         RadioMode::Direct
@@ -84,11 +119,16 @@ async fn main() -> Result<()> {
     };
     let clock = match args.clock {
         ClockArg::World => ClockSource::World,
-        ClockArg::System => ClockSource::System,
+        ClockArg::System => ClockSource::System {
+            epoch_unix_s: args.epoch.or(file_epoch).context(
+                "--clock system needs the swarm's epoch: --epoch UNIX_SECONDS or the agent \
+                 file's [clock] epoch (the same on every drone)",
+            )?,
+        },
     };
-    let config = DriverConfig::from_setup(&setup, radio, clock);
+    let config = DriverConfig::from_setup(&setup, radio, clock, !args.no_range_filter);
     let agent = protocol::Agent::new(setup.config, setup.reference)
-        .with_context(|| format!("agent {}", args.id))?;
+        .with_context(|| format!("agent {id}"))?;
     let driver = Driver::new(agent, config)?;
 
     let overrides = SessionOverrides {
@@ -96,7 +136,7 @@ async fn main() -> Result<()> {
         connect: args.connect,
     };
     let session = transport::session::open(&args.zenoh_config, &overrides).await?;
-    info!(agent = args.id, scenario = %scenario.name, zid = %session.zid(), "session open");
+    info!(agent = id, config = %name, zid = %session.zid(), "session open");
 
     let stats = driver.run(&session, transport::shutdown_signal()).await;
     session
@@ -113,4 +153,8 @@ async fn main() -> Result<()> {
         "stopped"
     );
     Ok(())
+}
+
+fn read(path: &std::path::Path) -> Result<String> {
+    std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))
 }

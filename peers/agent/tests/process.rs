@@ -54,7 +54,7 @@ fn spawn_agent(id: u32, hub: u16) -> Child {
 
 fn swarm_id() -> u32 {
     let text = std::fs::read_to_string(repo().join("configs/scenarios/quick.toml")).unwrap();
-    sim::Scenario::from_toml_str(&text).unwrap().swarm_id
+    scenario::Scenario::from_toml_str(&text).unwrap().swarm_id
 }
 
 async fn wait_exit(child: &mut Child, limit: Duration) -> Option<std::process::ExitStatus> {

@@ -49,7 +49,7 @@ async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let text = std::fs::read_to_string(&cli.scenario)
         .with_context(|| format!("reading {}", cli.scenario.display()))?;
-    let scenario = sim::Scenario::from_toml_str(&text)
+    let scenario = scenario::Scenario::from_toml_str(&text)
         .with_context(|| format!("scenario {}", cli.scenario.display()))?;
     let variants = scenario.variants().len();
     anyhow::ensure!(

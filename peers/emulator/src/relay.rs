@@ -204,7 +204,9 @@ impl Relay {
             self.counters.bad_key += 1;
             return;
         };
-        match messages::decode::<Pose>(bytes).and_then(|p| p.check().map(|()| p)) {
+        match messages::decode::<Pose>(bytes)
+            .and_then(|p| p.check().map(|()| p).map_err(Into::into))
+        {
             Ok(pose) => {
                 self.poses.insert(agent, pose);
             }

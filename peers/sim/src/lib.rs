@@ -1,5 +1,5 @@
 //! The simulated world as a Zenoh peer: the same scenario, world, motion model and
-//! collision tests as the embedded simulation (`sim`), run in (scaled) real time with the
+//! collision tests as the embedded simulation (`world`), run in (scaled) real time with the
 //! drones flown by the setpoints their agents publish.
 //!
 //! Every motion step `dt` (the scenario's `simulation.motion_step`) of simulated time,
@@ -11,13 +11,13 @@
 //!    [`SETPOINT_WAIT`] of wall time) for the setpoints planned for that instant, so that
 //!    every drone flies its agent's plan from the step it was made for, as in the
 //!    embedded simulation, whatever the latency of the plan;
-//! 2. the motion model ([`sim::motion::PointMass`]) integrates every drone over `dt`;
+//! 2. the motion model ([`world::PointMass`]) integrates every drone over `dt`;
 //! 3. collisions are counted as the embedded simulation counts them (entries into
 //!    collision, per pair, with the exact cylinders);
 //! 4. it publishes `world/clock` every step, `world/pose/<id>` of every drone at the pose
 //!    rate (every step by default, [`WorldConfig::pose_rate`]), and at the planner
 //!    rate, before the pose, `world/sensed/<id>` (the obstacles within `r_B`,
-//!    `sim::world::World::sense`); samples of every drone are kept at the trace rate.
+//!    `world::World::sense`); samples of every drone are kept at the trace rate.
 //!
 //! The step counter drives time, not the wall clock: a late step is caught up (several
 //! steps in a row), so simulated time stays `k dt` and the motion is the same however the
@@ -32,17 +32,14 @@ use std::time::Duration;
 
 use geom::{MinNormWorkspace, Vec3};
 use protocol::AgentId;
+use scenario::Scenario;
 use serde::Serialize;
-use sim::Scenario;
-use sim::collision::{CollisionCounter, Contact};
-use sim::metrics::{Collisions, Percentiles};
-use sim::motion::{DroneModel, PointMass};
-use sim::world::World;
 use thiserror::Error;
 use tracing::{debug, info, warn};
 use transport::cpu::{self, CpuTimes};
 use transport::keys::Keys;
 use transport::messages::{self, Clock, Pose, Sensed, Setpoint};
+use world::{CollisionCounter, Collisions, Contact, DroneModel, Percentiles, PointMass, World};
 use zenoh::Session;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -80,9 +77,9 @@ pub struct WorldConfig {
 #[derive(Debug, Error)]
 pub enum WorldError {
     #[error("scenario: {0}")]
-    Scenario(#[from] sim::ScenarioError),
+    Scenario(#[from] scenario::ScenarioError),
     #[error("world: {0}")]
-    World(#[from] sim::SimError),
+    World(#[from] world::WorldError),
     #[error("variant {variant} does not exist (the scenario has {count})")]
     NoSuchVariant { variant: usize, count: usize },
     #[error("time scale {0} must be finite and positive")]
@@ -292,7 +289,8 @@ impl WorldPeer {
     pub fn on_setpoint(&mut self, key: &str, bytes: &[u8]) {
         let now = self.time();
         let index = self.keys.agent_of(key).and_then(|a| self.index_of.get(&a));
-        let decoded = messages::decode::<Setpoint>(bytes).and_then(|s| s.check().map(|()| s));
+        let decoded = messages::decode::<Setpoint>(bytes)
+            .and_then(|s| s.check().map(|()| s).map_err(Into::into));
         match (index, decoded) {
             (Some(&i), Ok(setpoint)) => {
                 self.setpoints += 1;

@@ -69,7 +69,7 @@ async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let text = std::fs::read_to_string(&cli.scenario)
         .with_context(|| format!("reading {}", cli.scenario.display()))?;
-    let scenario = sim::Scenario::from_toml_str(&text)
+    let scenario = scenario::Scenario::from_toml_str(&text)
         .with_context(|| format!("scenario {}", cli.scenario.display()))?;
     let seed = cli.seed.unwrap_or(scenario.seed);
     let world = WorldPeer::new(

@@ -56,7 +56,7 @@ async fn pose(sub: &Subscriber<FifoChannelHandler<Sample>>) -> Pose {
 async fn publishes_clock_poses_and_sensed_and_flies_by_setpoints() {
     let text = std::fs::read_to_string(root().join("configs/scenarios/quick.toml"))
         .expect("quick scenario");
-    let scenario = sim::Scenario::from_toml_str(&text).expect("parses");
+    let scenario = scenario::Scenario::from_toml_str(&text).expect("parses");
     let swarm = 201;
     let world = WorldPeer::new(
         scenario,

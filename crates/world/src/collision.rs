@@ -8,8 +8,16 @@ use std::collections::BTreeSet;
 use geom::{MinNormWorkspace, RobotShape, Vec3};
 use nalgebra::Vector2;
 
-use crate::metrics::Collisions;
-use crate::world::WorldObstacle;
+use serde::{Deserialize, Serialize};
+
+use crate::obstacles::WorldObstacle;
+
+/// Collision events of a run (or their sum over runs).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Collisions {
+    pub robot_robot: u64,
+    pub robot_obstacle: u64,
+}
 
 /// Whether the cylinders of two drones at `a` and `b` overlap: their vertical extents
 /// overlap (`|dz| < 2h`) and their discs do (`|dxy| < 2r`).

@@ -2,10 +2,10 @@
 
 use geom::{MinNormWorkspace, RobotShape, Vec3};
 use proptest::prelude::*;
-use sim::collision::{CollisionWorkspace, robots_collide};
-use sim::motion::{DroneModel, PointMass};
-use sim::scenario::{ObstacleMotion, ObstacleSpec};
-use sim::world::World;
+use world::World;
+use world::collision::{CollisionWorkspace, robots_collide};
+use world::motion::{DroneModel, PointMass};
+use world::{ObstacleMotion, ObstacleSpec};
 
 const SHAPE: RobotShape = RobotShape {
     radius: 0.25,

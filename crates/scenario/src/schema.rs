@@ -13,7 +13,9 @@ use net_emulator::{Fault, FaultEvent, RadioConfig};
 use protocol::{AgentId, Method, Reference};
 use serde::{Deserialize, Serialize};
 
-use crate::error::ScenarioError;
+use world::{ObstacleMotion, ObstacleSpec};
+
+use crate::ScenarioError;
 
 /// A whole scenario as read from its TOML file.
 #[derive(Debug, Clone, Deserialize)]
@@ -257,36 +259,6 @@ pub struct TeamSpec {
     pub reference: Reference,
 }
 
-/// A convex obstacle: an axis-aligned box (`min`, `max`) or the hull of `vertices`, and
-/// how it moves.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ObstacleSpec {
-    #[serde(default)]
-    pub name: String,
-    #[serde(default)]
-    pub min: Option<Vec3>,
-    #[serde(default)]
-    pub max: Option<Vec3>,
-    #[serde(default)]
-    pub vertices: Option<Vec<Vec3>>,
-    #[serde(default)]
-    pub motion: ObstacleMotion,
-}
-
-/// How an obstacle moves: by a translation of the shape as given.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum ObstacleMotion {
-    #[default]
-    Static,
-    /// Constant velocity from time 0 (m/s).
-    ConstantVelocity { velocity: Vec3 },
-    /// Piecewise-linear translation through `(time, offset)` points, sorted by time;
-    /// held before the first and after the last.
-    Waypoints { points: Vec<(f64, Vec3)> },
-}
-
 /// Variants of the scenario: every combination of method, obstacle consensus and start
 /// offset, in that nesting order (offsets innermost).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -337,19 +309,7 @@ impl Variant {
 impl Scenario {
     /// Parses and validates a scenario.
     pub fn from_toml_str(text: &str) -> Result<Self, ScenarioError> {
-        let scenario: Self = toml::from_str(text).map_err(|e| {
-            // One line: where, then what (toml's own display spans several lines).
-            let message = e.message().trim().to_string();
-            ScenarioError::Parse(match e.span() {
-                Some(span) => {
-                    let before = &text[..span.start.min(text.len())];
-                    let line = before.matches('\n').count() + 1;
-                    let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
-                    format!("line {line}, column {column}: {message}")
-                }
-                None => message,
-            })
-        })?;
+        let scenario: Self = parse_toml(text)?;
         scenario.validate()?;
         Ok(scenario)
     }
@@ -372,60 +332,39 @@ impl Scenario {
         out
     }
 
+    /// What configures every drone's onboard software, borrowed from the scenario.
+    pub fn drone(&self) -> DroneSettings<'_> {
+        DroneSettings {
+            swarm_id: self.swarm_id,
+            robot: &self.robot,
+            method: &self.method,
+            planner: &self.planner,
+            formation: &self.formation,
+            template: &self.template,
+            workspace: self.workspace,
+            radio_range: self.radio.range,
+        }
+    }
+
     /// The template library: the thesis's defaults with the sizes of `[[template]]`
     /// replaced.
     pub fn template_library(&self) -> Result<TemplateLibrary, ScenarioError> {
-        let mut lib = TemplateLibrary::thesis_defaults();
-        if !self.template.is_empty() {
-            let file = TemplatesFile {
-                template: self.template.clone(),
-            };
-            lib.apply(&file)
-                .map_err(|e| ScenarioError::invalid("scenario.template", e.to_string()))?;
-        }
-        Ok(lib)
+        self.drone().template_library("scenario")
+    }
+
+    /// The local planner's parameters for every drone of the scenario.
+    pub fn planner_params(&self) -> planner::PlannerParams {
+        self.drone().planner_params()
     }
 
     /// The regions' parameters of every agent.
-    /// The local planner's parameters for every drone of the scenario.
-    pub fn planner_params(&self) -> planner::PlannerParams {
-        let robot = self.robot;
-        planner::PlannerParams {
-            time_horizon: self.planner.time_horizon,
-            obstacle_time_horizon: self.planner.obstacle_time_horizon,
-            max_speed: robot.max_speed,
-            // The planner avoids spheres: the one around the robot's cylinder.
-            radius: robot.radius.hypot(robot.half_height),
-            neighbour_distance: self.planner.neighbour_distance,
-            time_step: 1.0 / self.planner.rate,
-        }
-    }
-
     pub fn region_params(&self) -> regions::gdofcr::RegionParams {
-        let m = &self.method;
-        regions::gdofcr::RegionParams {
-            tau: m.tau,
-            r_b: m.r_b,
-            q_max: self.robot.max_speed,
-            robot: self.robot.shape(),
-            alpha_d: m.alpha_d,
-            f_int: m.f_int,
-            alpha_r: m.alpha_r_deg.to_radians(),
-            d_p: m.d_p,
-            world_bounds: self.workspace.map(|w| (w.min, w.max)),
-            alpha_d_relaxations: m.alpha_d_relaxations.clone(),
-            ..regions::gdofcr::RegionParams::default()
-        }
+        self.drone().region_params()
     }
 
     /// The formation settings with the scenario's robot.
     pub fn formation_settings(&self) -> FormationSettings {
-        let mut f = self.formation.clone();
-        f.robot = formation::RobotShape {
-            radius: self.robot.radius,
-            half_height: self.robot.half_height,
-        };
-        f
+        self.drone().formation_settings()
     }
 
     /// Checks every range and cross-reference; the error names the key path.
@@ -460,75 +399,9 @@ impl Scenario {
             s.motion_step,
         )?;
 
+        self.drone().validate("scenario")?;
         let r = &self.robot;
-        positive("scenario.robot.radius", r.radius)?;
-        positive("scenario.robot.half_height", r.half_height)?;
-        positive("scenario.robot.max_speed", r.max_speed)?;
-        positive("scenario.robot.max_acceleration", r.max_acceleration)?;
-
-        let m = &self.method;
-        positive("scenario.method.f_f", m.f_f)?;
-        positive("scenario.method.round_duration", m.round_duration)?;
-        if m.round_duration > 1.0 / m.f_f {
-            return Err(bad(
-                "scenario.method.round_duration",
-                format!(
-                    "{} s is longer than an iteration (1/f_f = {} s)",
-                    m.round_duration,
-                    1.0 / m.f_f
-                ),
-            ));
-        }
-        positive("scenario.method.tau", m.tau)?;
-        positive("scenario.method.r_b", m.r_b)?;
-        positive("scenario.method.f_int", m.f_int)?;
-        finite("scenario.method.alpha_r_deg", m.alpha_r_deg)?;
-        if !(0.0..90.0).contains(&m.alpha_r_deg) {
-            return Err(bad(
-                "scenario.method.alpha_r_deg",
-                format!("must be in [0, 90), got {}", m.alpha_r_deg),
-            ));
-        }
-        at_least("scenario.method.alpha_d", m.alpha_d, 1.0)?;
-        for (i, a) in m.alpha_d_relaxations.iter().enumerate() {
-            at_least(
-                &format!("scenario.method.alpha_d_relaxations[{i}]"),
-                *a,
-                1.0,
-            )?;
-        }
-        positive("scenario.method.d_p", m.d_p)?;
-
-        let p = &self.planner;
-        positive("scenario.planner.rate", p.rate)?;
-        multiple_of_step("scenario.planner.rate", p.rate, s.motion_step)?;
-        positive("scenario.planner.time_horizon", p.time_horizon)?;
-        positive(
-            "scenario.planner.obstacle_time_horizon",
-            p.obstacle_time_horizon,
-        )?;
-        positive("scenario.planner.neighbour_distance", p.neighbour_distance)?;
-        positive("scenario.planner.slow_radius", p.slow_radius)?;
-
-        let default_robot = formation::RobotShape::default();
-        let f_robot = self.formation.robot;
-        if f_robot != default_robot
-            && (f_robot.radius != r.radius || f_robot.half_height != r.half_height)
-        {
-            return Err(bad(
-                "scenario.formation.robot",
-                "set the robot's size in [robot]",
-            ));
-        }
-        finite(
-            "scenario.formation.preferred_scale",
-            self.formation.preferred_scale,
-        )?;
-        positive(
-            "scenario.formation.preferred_scale",
-            self.formation.preferred_scale,
-        )?;
-        self.template_library()?;
+        multiple_of_step("scenario.planner.rate", self.planner.rate, s.motion_step)?;
 
         // The radio checks its table and the timeline itself; its keys are relative.
         net_emulator::Radio::new(self.radio.clone(), self.faults.clone(), self.seed).map_err(
@@ -541,19 +414,6 @@ impl Scenario {
                 bad(format!("scenario.{}", e.key()), reason)
             },
         )?;
-
-        if let Some(w) = &self.workspace {
-            vec3("scenario.workspace.min", &w.min)?;
-            vec3("scenario.workspace.max", &w.max)?;
-            for k in 0..3 {
-                if w.max[k] <= w.min[k] {
-                    return Err(bad(
-                        "scenario.workspace.max",
-                        format!("must exceed min in every coordinate (axis {k})"),
-                    ));
-                }
-            }
-        }
 
         let g = &self.goal;
         positive("scenario.goal.centroid_tolerance", g.centroid_tolerance)?;
@@ -696,6 +556,188 @@ impl Scenario {
     }
 }
 
+/// What configures one drone's onboard software (agent and local planner), borrowed from
+/// a scenario or an agent file: the one place both turn into parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct DroneSettings<'a> {
+    pub swarm_id: u32,
+    pub robot: &'a RobotSettings,
+    pub method: &'a MethodSettings,
+    pub planner: &'a PlannerSettings,
+    pub formation: &'a FormationSettings,
+    pub template: &'a [TemplateConfig],
+    pub workspace: Option<Workspace>,
+    /// `r_C` (m).
+    pub radio_range: f64,
+}
+
+impl DroneSettings<'_> {
+    /// The template library: the thesis's defaults with the sizes of `[[template]]`
+    /// replaced; errors name `<prefix>.template`.
+    pub fn template_library(&self, prefix: &str) -> Result<TemplateLibrary, ScenarioError> {
+        let mut lib = TemplateLibrary::thesis_defaults();
+        if !self.template.is_empty() {
+            let file = TemplatesFile {
+                template: self.template.to_vec(),
+            };
+            lib.apply(&file)
+                .map_err(|e| ScenarioError::invalid(format!("{prefix}.template"), e.to_string()))?;
+        }
+        Ok(lib)
+    }
+
+    /// The local planner's parameters.
+    pub fn planner_params(&self) -> planner::PlannerParams {
+        let robot = self.robot;
+        planner::PlannerParams {
+            time_horizon: self.planner.time_horizon,
+            obstacle_time_horizon: self.planner.obstacle_time_horizon,
+            max_speed: robot.max_speed,
+            // The planner avoids spheres: the one around the robot's cylinder.
+            radius: robot.radius.hypot(robot.half_height),
+            neighbour_distance: self.planner.neighbour_distance,
+            time_step: 1.0 / self.planner.rate,
+        }
+    }
+
+    /// The regions' parameters.
+    pub fn region_params(&self) -> regions::gdofcr::RegionParams {
+        let m = self.method;
+        regions::gdofcr::RegionParams {
+            tau: m.tau,
+            r_b: m.r_b,
+            q_max: self.robot.max_speed,
+            robot: self.robot.shape(),
+            alpha_d: m.alpha_d,
+            f_int: m.f_int,
+            alpha_r: m.alpha_r_deg.to_radians(),
+            d_p: m.d_p,
+            world_bounds: self.workspace.map(|w| (w.min, w.max)),
+            alpha_d_relaxations: m.alpha_d_relaxations.clone(),
+            ..regions::gdofcr::RegionParams::default()
+        }
+    }
+
+    /// The formation settings with the drone's robot.
+    pub fn formation_settings(&self) -> FormationSettings {
+        let mut f = self.formation.clone();
+        f.robot = formation::RobotShape {
+            radius: self.robot.radius,
+            half_height: self.robot.half_height,
+        };
+        f
+    }
+
+    /// Checks every range of the drone's settings; errors name `<prefix>.<table>.<key>`.
+    pub fn validate(&self, prefix: &str) -> Result<(), ScenarioError> {
+        let r = self.robot;
+        positive(&format!("{prefix}.robot.radius"), r.radius)?;
+        positive(&format!("{prefix}.robot.half_height"), r.half_height)?;
+        positive(&format!("{prefix}.robot.max_speed"), r.max_speed)?;
+        positive(
+            &format!("{prefix}.robot.max_acceleration"),
+            r.max_acceleration,
+        )?;
+
+        let m = self.method;
+        positive(&format!("{prefix}.method.f_f"), m.f_f)?;
+        positive(&format!("{prefix}.method.round_duration"), m.round_duration)?;
+        if m.round_duration > 1.0 / m.f_f {
+            return Err(bad(
+                &format!("{prefix}.method.round_duration"),
+                format!(
+                    "{} s is longer than an iteration (1/f_f = {} s)",
+                    m.round_duration,
+                    1.0 / m.f_f
+                ),
+            ));
+        }
+        positive(&format!("{prefix}.method.tau"), m.tau)?;
+        positive(&format!("{prefix}.method.r_b"), m.r_b)?;
+        positive(&format!("{prefix}.method.f_int"), m.f_int)?;
+        finite(&format!("{prefix}.method.alpha_r_deg"), m.alpha_r_deg)?;
+        if !(0.0..90.0).contains(&m.alpha_r_deg) {
+            return Err(bad(
+                &format!("{prefix}.method.alpha_r_deg"),
+                format!("must be in [0, 90), got {}", m.alpha_r_deg),
+            ));
+        }
+        at_least(&format!("{prefix}.method.alpha_d"), m.alpha_d, 1.0)?;
+        for (i, a) in m.alpha_d_relaxations.iter().enumerate() {
+            at_least(
+                &format!("{prefix}.method.alpha_d_relaxations[{i}]"),
+                *a,
+                1.0,
+            )?;
+        }
+        positive(&format!("{prefix}.method.d_p"), m.d_p)?;
+
+        let p = self.planner;
+        positive(&format!("{prefix}.planner.rate"), p.rate)?;
+        positive(&format!("{prefix}.planner.time_horizon"), p.time_horizon)?;
+        positive(
+            &format!("{prefix}.planner.obstacle_time_horizon"),
+            p.obstacle_time_horizon,
+        )?;
+        positive(
+            &format!("{prefix}.planner.neighbour_distance"),
+            p.neighbour_distance,
+        )?;
+        positive(&format!("{prefix}.planner.slow_radius"), p.slow_radius)?;
+
+        let default_robot = formation::RobotShape::default();
+        let f_robot = self.formation.robot;
+        if f_robot != default_robot
+            && (f_robot.radius != r.radius || f_robot.half_height != r.half_height)
+        {
+            return Err(bad(
+                &format!("{prefix}.formation.robot"),
+                "set the robot's size in [robot]",
+            ));
+        }
+        finite(
+            &format!("{prefix}.formation.preferred_scale"),
+            self.formation.preferred_scale,
+        )?;
+        positive(
+            &format!("{prefix}.formation.preferred_scale"),
+            self.formation.preferred_scale,
+        )?;
+        self.template_library(prefix)?;
+
+        if let Some(w) = &self.workspace {
+            vec3(&format!("{prefix}.workspace.min"), &w.min)?;
+            vec3(&format!("{prefix}.workspace.max"), &w.max)?;
+            for k in 0..3 {
+                if w.max[k] <= w.min[k] {
+                    return Err(bad(
+                        format!("{prefix}.workspace.max"),
+                        format!("must exceed min in every coordinate (axis {k})"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Parses TOML into `T`; the error is one line: where, then what (toml's own display
+/// spans several lines).
+pub(crate) fn parse_toml<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, ScenarioError> {
+    toml::from_str(text).map_err(|e| {
+        let message = e.message().trim().to_string();
+        ScenarioError::Parse(match e.span() {
+            Some(span) => {
+                let before = &text[..span.start.min(text.len())];
+                let line = before.matches('\n').count() + 1;
+                let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+                format!("line {line}, column {column}: {message}")
+            }
+            None => message,
+        })
+    })
+}
+
 fn bad(key: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
     ScenarioError::invalid(key, reason)
 }
@@ -774,7 +816,7 @@ fn timed_points(key: &str, points: &[(f64, Vec3)]) -> Result<(), ScenarioError> 
     Ok(())
 }
 
-fn reference(key: &str, r: &Reference) -> Result<(), ScenarioError> {
+pub(crate) fn reference(key: &str, r: &Reference) -> Result<(), ScenarioError> {
     match r {
         Reference::Fixed { position } => vec3(&format!("{key}.position"), position),
         Reference::Setpoints { points } => timed_points(&format!("{key}.points"), points),

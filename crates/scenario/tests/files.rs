@@ -4,7 +4,8 @@
 mod common;
 
 use common::{MINIMAL, load};
-use sim::{Method, Scenario, ScenarioError};
+use protocol::Method;
+use scenario::{Scenario, ScenarioError};
 
 fn err(text: &str) -> String {
     match Scenario::from_toml_str(text) {
@@ -169,8 +170,8 @@ fn thesis_static_sweeps_thirteen_starts_for_both_methods() {
 #[test]
 fn thesis_static_layout_matches_the_description() {
     use geom::{MinNormWorkspace, Vec3};
-    use sim::collision::CollisionWorkspace;
-    use sim::world::World;
+    use world::World;
+    use world::collision::CollisionWorkspace;
     let s = load("thesis-static.toml");
     let world = World::from_specs(&s.obstacles).unwrap();
     let mut ws = MinNormWorkspace::default();
@@ -233,7 +234,7 @@ motion = { kind = "waypoints", points = [[0.0, [0.0, 0.0, 0.0]], [10.0, [0.0, -4
     let r = &s.teams[0].reference;
     assert_eq!(r.position_at(10.0), geom::Vec3::new(30.0, 10.0, 5.0));
     assert_eq!(r.position_at(41.0), geom::Vec3::new(90.0, 10.0, 5.0));
-    let world = sim::world::World::from_specs(&s.obstacles).unwrap();
+    let world = world::World::from_specs(&s.obstacles).unwrap();
     assert_eq!(
         world.obstacles[1].velocity_at(5.0),
         geom::Vec3::new(0.0, -0.4, 0.0)

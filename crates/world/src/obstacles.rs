@@ -1,11 +1,40 @@
 //! The world: convex obstacles that stand still or move by translation (constant
 //! velocity or waypoints), and what a drone senses of them within `r_B` (thesis 2-1-1).
 
-use geom::{ConvexPolytope3, MinNormWorkspace, Vec3};
-use protocol::SensedObstacle;
+use geom::{ConvexPolytope3, MinNormWorkspace, SensedObstacle, Vec3};
+use serde::{Deserialize, Serialize};
 
-use crate::error::SimError;
-use crate::scenario::{ObstacleMotion, ObstacleSpec};
+use crate::WorldError;
+
+/// A convex obstacle: an axis-aligned box (`min`, `max`) or the hull of `vertices`, and
+/// how it moves.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleSpec {
+    #[serde(default)]
+    pub name: String,
+    #[serde(default)]
+    pub min: Option<Vec3>,
+    #[serde(default)]
+    pub max: Option<Vec3>,
+    #[serde(default)]
+    pub vertices: Option<Vec<Vec3>>,
+    #[serde(default)]
+    pub motion: ObstacleMotion,
+}
+
+/// How an obstacle moves: by a translation of the shape as given.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ObstacleMotion {
+    #[default]
+    Static,
+    /// Constant velocity from time 0 (m/s).
+    ConstantVelocity { velocity: Vec3 },
+    /// Piecewise-linear translation through `(time, offset)` points, sorted by time;
+    /// held before the first and after the last.
+    Waypoints { points: Vec<(f64, Vec3)> },
+}
 
 /// One obstacle: its shape at offset zero and its motion.
 #[derive(Debug, Clone)]
@@ -19,7 +48,7 @@ pub struct WorldObstacle {
 
 impl WorldObstacle {
     /// Builds the obstacle `index` of a scenario.
-    pub fn from_spec(index: usize, spec: &ObstacleSpec) -> Result<Self, SimError> {
+    pub fn from_spec(index: usize, spec: &ObstacleSpec) -> Result<Self, WorldError> {
         let shape = match (&spec.min, &spec.max, &spec.vertices) {
             (Some(lo), Some(hi), _) => ConvexPolytope3::from_box(*lo, *hi),
             (_, _, Some(v)) => ConvexPolytope3::from_vertices(v),
@@ -27,7 +56,7 @@ impl WorldObstacle {
                 what: "obstacle (neither a box nor vertices)",
             }),
         }
-        .map_err(|source| SimError::Obstacle { index, source })?;
+        .map_err(|source| WorldError::Obstacle { index, source })?;
         Ok(Self {
             id: index as u32,
             name: spec.name.clone(),
@@ -98,7 +127,7 @@ pub struct ObstacleState {
 }
 
 impl World {
-    pub fn from_specs(specs: &[ObstacleSpec]) -> Result<Self, SimError> {
+    pub fn from_specs(specs: &[ObstacleSpec]) -> Result<Self, WorldError> {
         let obstacles = specs
             .iter()
             .enumerate()

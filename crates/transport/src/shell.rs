@@ -1,0 +1,297 @@
+//! The I/O shell of one drone's onboard core, without the I/O: Zenoh samples (key and
+//! payload) and the time in, publications out. The async [`crate::Driver`] feeds it from
+//! its subscriptions and puts what it queues; tests feed it directly with a fake clock.
+//!
+//! It decides nothing: it decodes and checks what arrives (a payload that does not
+//! decode, or decodes to non-finite numbers, is counted by `<channel>/<reason>` and
+//! dropped; radio bytes are the agent's to decode, and it counts its own drops), hands
+//! the [`onboard::Onboard`] core its inputs, and encodes the core's setpoints and
+//! telemetry for their keys.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use geom::{ConvexPolytope3, Vec3};
+use onboard::{Input, Onboard, Output, Stopwatch, WallStopwatch};
+use protocol::{AgentId, Event, Time};
+use tracing::{info, trace};
+
+use crate::keys::Keys;
+use crate::messages::{self, MessageError, Pose, ReferenceUpdate, Sensed};
+
+/// Where the agent's radio messages come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RadioMode {
+    /// The radio emulator relays: receive only on the own `radio/<id>/in`.
+    Emulated,
+    /// Hardware: receive every other agent's `radio/<id>/out` directly.
+    Direct,
+}
+
+/// What the shell wants published.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Publication {
+    /// On `radio/<id>/out`.
+    Radio(Vec<u8>),
+    /// On `cmd/<id>/setpoint`.
+    Setpoint(Vec<u8>),
+    /// On `telemetry/<id>`.
+    Telemetry(Vec<u8>),
+}
+
+/// What the shell has done so far.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DriverStats {
+    pub ticks: u64,
+    pub messages_in: u64,
+    pub messages_out: u64,
+    pub setpoints: u64,
+    pub telemetry: u64,
+    pub references: u64,
+    /// Inputs dropped by the shell or the core, by `<channel>/<reason>` (e.g.
+    /// `pose/malformed`, `radio/out_of_range`).
+    pub dropped: BTreeMap<String, u64>,
+    /// Radio messages the agent dropped, by reason.
+    pub agent_dropped: BTreeMap<String, u64>,
+    /// Publications that failed.
+    pub publish_errors: u64,
+    pub iterations: u64,
+    pub planner_steps: u64,
+    pub team: u64,
+    pub members: Vec<AgentId>,
+    pub target: Option<Vec3>,
+    /// The agents whose poses are known.
+    pub neighbours_seen: BTreeSet<AgentId>,
+}
+
+/// One drone's shell (module doc).
+pub struct Shell<S: Stopwatch = WallStopwatch> {
+    core: Onboard<S>,
+    keys: Keys,
+    radio: RadioMode,
+    /// The shell's own drops (the core's are added to every report).
+    dropped: BTreeMap<String, u64>,
+    stats: DriverStats,
+    shapes: Vec<ConvexPolytope3>,
+    outbox: Vec<Publication>,
+}
+
+impl<S: Stopwatch> Shell<S> {
+    pub fn new(core: Onboard<S>, keys: Keys, radio: RadioMode) -> Self {
+        Self {
+            core,
+            keys,
+            radio,
+            dropped: BTreeMap::new(),
+            stats: DriverStats::default(),
+            shapes: Vec::new(),
+            outbox: Vec::new(),
+        }
+    }
+
+    pub fn id(&self) -> AgentId {
+        self.core.id()
+    }
+
+    pub fn core(&self) -> &Onboard<S> {
+        &self.core
+    }
+
+    /// When the core next wants a tick (see [`Onboard::poll_timeout`]).
+    pub fn poll_timeout(&self) -> Option<Time> {
+        self.core.poll_timeout()
+    }
+
+    /// What to publish, in order; the caller takes it all.
+    pub fn outbox(&mut self) -> std::vec::Drain<'_, Publication> {
+        self.outbox.drain(..)
+    }
+
+    /// Counts a dropped input of the shell's (`channel/reason`).
+    pub fn drop_input(&mut self, channel: &str, reason: &str) {
+        trace!(channel, reason, "dropped input");
+        *self
+            .dropped
+            .entry(format!("{channel}/{reason}"))
+            .or_default() += 1;
+    }
+
+    /// A publication that could not be put.
+    pub fn publish_failed(&mut self) {
+        self.stats.publish_errors += 1;
+    }
+
+    fn drop_message(&mut self, channel: &str, e: &MessageError) {
+        self.drop_input(channel, e.reason());
+    }
+
+    /// A sample on the radio key at `now` (`None`: the clock is not known yet).
+    pub fn on_radio(&mut self, key: &str, payload: &[u8], now: Option<Time>) {
+        let from = match self.radio {
+            RadioMode::Emulated => None,
+            RadioMode::Direct => match self.keys.agent_of(key) {
+                Some(from) if from == self.id() => return, // our own broadcast
+                Some(from) => Some(from),
+                None => return self.drop_input("radio", "bad_key"),
+            },
+        };
+        let Some(now) = now else {
+            return self.drop_input("radio", "no_clock");
+        };
+        self.stats.messages_in += 1;
+        self.core.handle(Input::Radio {
+            now,
+            from,
+            bytes: payload,
+        });
+        self.drain();
+    }
+
+    /// A sample on `world/pose/*`.
+    pub fn on_pose(&mut self, key: &str, payload: &[u8], now: Option<Time>) {
+        let Some(agent) = self.keys.agent_of(key) else {
+            return self.drop_input("pose", "bad_key");
+        };
+        let pose = match messages::decode::<Pose>(payload)
+            .and_then(|p| p.check().map(|()| p).map_err(MessageError::from))
+        {
+            Ok(p) => p,
+            Err(e) => return self.drop_message("pose", &e),
+        };
+        let Some(now) = now else {
+            return self.drop_input("pose", "no_clock");
+        };
+        if agent != self.id() {
+            self.stats.neighbours_seen.insert(agent);
+        }
+        self.core.handle(Input::Poses {
+            now,
+            poses: &[(agent, pose)],
+        });
+        self.drain();
+    }
+
+    /// A sample on `world/sensed/<id>`.
+    pub fn on_sensed(&mut self, payload: &[u8], now: Option<Time>) {
+        let sensed = match messages::decode::<Sensed>(payload).and_then(|s| s.check().map(|()| s)) {
+            Ok(s) => s,
+            Err(e) => return self.drop_message("sensed", &e),
+        };
+        self.shapes.clear();
+        for o in &sensed.obstacles {
+            match ConvexPolytope3::from_vertices(&o.vertices) {
+                Ok(shape) => self.shapes.push(shape),
+                Err(_) => return self.drop_input("sensed", "degenerate_obstacle"),
+            }
+        }
+        let Some(now) = now else {
+            return self.drop_input("sensed", "no_clock");
+        };
+        self.core.handle(Input::Sensed {
+            now,
+            obstacles: &sensed.obstacles,
+            shapes: &self.shapes,
+        });
+        self.drain();
+    }
+
+    /// A sample on `ref/*`: taken if it is for all or for the drone's team.
+    pub fn on_reference(&mut self, key: &str, payload: &[u8], now: Option<Time>) {
+        let team = self.core.team().0.0;
+        let Some(which) = key.rsplit('/').next() else {
+            return;
+        };
+        if which != "all" && which.parse::<u64>().ok() != Some(team) {
+            return; // another team's reference
+        }
+        let update = match messages::decode::<ReferenceUpdate>(payload) {
+            Ok(u) => u,
+            Err(e) => return self.drop_message("ref", &e),
+        };
+        let Some(now) = now else {
+            return self.drop_input("ref", "no_clock");
+        };
+        if !update
+            .reference
+            .position_at(now)
+            .iter()
+            .all(|x| x.is_finite())
+        {
+            return self.drop_input("ref", "non_finite");
+        }
+        info!(?update.reference, "new reference");
+        self.stats.references += 1;
+        self.core.handle(Input::Reference {
+            now,
+            reference: &update.reference,
+        });
+        self.drain();
+    }
+
+    /// The time has passed [`Self::poll_timeout`] (or any time: a tick before it does
+    /// nothing).
+    pub fn on_tick(&mut self, now: Time) {
+        self.stats.ticks += 1;
+        self.core.handle(Input::Tick { now });
+        self.drain();
+    }
+
+    /// Ticks the core until nothing is due at `now` (one tick per requested wake-up).
+    pub fn tick_due(&mut self, now: Time) {
+        // Each tick takes one request or runs the planner step; the bound only guards
+        // against a core that would ask for the same instant forever.
+        for _ in 0..4096 {
+            if !self.poll_timeout().is_some_and(|at| at <= now) {
+                return;
+            }
+            self.on_tick(now);
+        }
+    }
+
+    fn drain(&mut self) {
+        while let Some(out) = self.core.poll_output() {
+            match out {
+                Output::Broadcast(bytes) => {
+                    self.stats.messages_out += 1;
+                    self.outbox.push(Publication::Radio(bytes));
+                }
+                Output::Setpoint(setpoint) => {
+                    self.stats.setpoints += 1;
+                    self.outbox
+                        .push(Publication::Setpoint(messages::encode(&setpoint)));
+                }
+                Output::Telemetry(mut telemetry) => {
+                    for (what, n) in &self.dropped {
+                        *telemetry.dropped.entry(what.clone()).or_default() += n;
+                    }
+                    self.stats.telemetry += 1;
+                    self.outbox
+                        .push(Publication::Telemetry(messages::encode(&telemetry)));
+                }
+                Output::Event(event) => match &event {
+                    Event::Dropped { .. } | Event::Avoidance { .. } => trace!(?event, "event"),
+                    _ => info!(?event, "event"),
+                },
+                // A real-time shell sleeps until `poll_timeout`; telemetry carries the
+                // compute time.
+                Output::WakeAt(_) | Output::Iteration { .. } => {}
+            }
+        }
+    }
+
+    /// The counters, brought up to date.
+    pub fn stats(&mut self) -> &DriverStats {
+        let (team, members) = self.core.team();
+        let agent_stats = self.core.agent().stats();
+        self.stats.iterations = agent_stats.iterations;
+        self.stats.agent_dropped.clone_from(&agent_stats.dropped);
+        self.stats.team = team.0;
+        self.stats.members = members.to_vec();
+        self.stats.target = self.core.target().map(|t| t.position);
+        self.stats.planner_steps = self.core.stats().planner_steps;
+        self.stats.dropped.clone_from(&self.dropped);
+        for (what, n) in &self.core.stats().dropped {
+            *self.stats.dropped.entry(what.clone()).or_default() += n;
+        }
+        &self.stats
+    }
+}
