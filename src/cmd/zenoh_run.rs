@@ -39,8 +39,8 @@ use protocol::AgentId;
 use serde::{Deserialize, Serialize};
 use sim::metrics::{Collisions, DistanceAccumulator, Percentiles, RunMetrics};
 use sim::{Scenario, TeamEvents, Variant};
+use swarm_sim::cpu::{self, CpuTimes};
 use transport::SessionOverrides;
-use transport::cpu::{self, CpuTimes};
 use transport::keys::Keys;
 use transport::messages::{self, Telemetry};
 

@@ -18,10 +18,10 @@
 //!   beside the splits by the intersection graph.
 
 use protocol::Method;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Collision events of a run (or their sum over runs).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Collisions {
     pub robot_robot: u64,
     pub robot_obstacle: u64,

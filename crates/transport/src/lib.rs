@@ -7,13 +7,11 @@
 //! the JSON5 configurations in `configs/zenoh/` with command-line endpoint overrides
 //! ([`session`]), one agent's configuration from a scenario file as the embedded
 //! simulator builds it ([`scenario`]), and the async [`driver`] that runs one sans-IO
-//! [`protocol::Agent`] and its local planner on tokio; and the CPU time of a peer process
-//! ([`cpu`]), which `swarm run --zenoh` reports.
+//! [`protocol::Agent`] and its local planner on tokio.
 //!
 //! It does not decide anything about the method: the agent does. It does not model the
 //! radio: in emulated mode the `net-emulator` peer does, on hardware the real radio.
 
-pub mod cpu;
 pub mod driver;
 pub mod keys;
 pub mod messages;

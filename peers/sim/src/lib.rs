@@ -26,13 +26,15 @@
 //! the 99th percentile stays below one motion step. Malformed setpoints (and setpoints
 //! for unknown drones) are counted and dropped.
 
+pub mod cpu;
+
 use std::collections::BTreeMap;
 use std::future::Future;
 use std::time::Duration;
 
 use geom::{MinNormWorkspace, Vec3};
 use protocol::AgentId;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sim::Scenario;
 use sim::collision::{CollisionCounter, Contact};
 use sim::metrics::{Collisions, Percentiles};
@@ -40,13 +42,14 @@ use sim::motion::{DroneModel, PointMass};
 use sim::world::World;
 use thiserror::Error;
 use tracing::{debug, info, warn};
-use transport::cpu::{self, CpuTimes};
 use transport::keys::Keys;
 use transport::messages::{self, Clock, Pose, Sensed, Setpoint};
 use zenoh::Session;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::sample::Sample as ZenohSample;
+
+use crate::cpu::CpuTimes;
 
 /// A setpoint older than this (simulated seconds) no longer drives its drone.
 pub const SETPOINT_HOLD: f64 = 0.5;
@@ -96,7 +99,7 @@ pub enum WorldError {
 }
 
 /// One drone at one sample time.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
     pub time: f64,
     pub agent: AgentId,
@@ -106,8 +109,8 @@ pub struct Sample {
     pub commanded: bool,
 }
 
-/// What a run recorded (the `--record` file).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// What a run recorded (the `--record` file, which `swarm run --zenoh` reads back).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Record {
     pub scenario: String,
     pub variant: usize,
@@ -136,7 +139,7 @@ pub struct Record {
 /// How late the motion steps were against their wall schedule: step `k` is due `k`
 /// periods (`dt / time_scale` of wall time) after the clock started, and its lateness is
 /// the wall time from then to when it started.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Lateness {
     /// One motion step in wall time (ms).
     pub step_ms: f64,
@@ -579,5 +582,41 @@ mod tests {
             (0, None, None, None)
         );
         assert!(!s.real_time);
+    }
+
+    #[test]
+    fn the_record_reads_back_as_written() {
+        let record = Record {
+            scenario: "s".into(),
+            variant: 6,
+            label: "06-gdofcr".into(),
+            seed: 7,
+            swarm_id: 3,
+            motion_step: 0.01,
+            time_scale: 1.0,
+            end_time: 0.02,
+            collisions: Collisions {
+                robot_robot: 1,
+                robot_obstacle: 2,
+            },
+            setpoints: 10,
+            malformed_setpoints: 1,
+            setpoint_waits_expired: 0,
+            lateness: Lateness::of(&[0.5, 12.0], 10.0),
+            cpu_at_clock_start: None,
+            cpu: Some(CpuTimes {
+                user_s: 0.5,
+                system_s: 0.25,
+            }),
+            samples: vec![Sample {
+                time: 0.02,
+                agent: 1,
+                position: [1.0, 2.0, 3.0],
+                velocity: [0.0, -1.0, 0.5],
+                commanded: true,
+            }],
+        };
+        let json = serde_json::to_string(&record).unwrap();
+        assert_eq!(serde_json::from_str::<Record>(&json).unwrap(), record);
     }
 }

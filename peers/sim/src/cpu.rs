@@ -3,6 +3,10 @@
 //! of itself in its record (it exits before it could be read from outside).
 //!
 //! Elsewhere `/proc` does not exist and every reading is `None`.
+//!
+//! It lives with the world peer because [`CpuTimes`] is part of the world's
+//! [`Record`](crate::Record), whose format belongs to this crate; `launch`, which reads that
+//! record, reads every other process of a run with the same functions.
 
 use std::sync::OnceLock;
 
