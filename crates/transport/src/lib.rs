@@ -7,13 +7,11 @@
 //! the JSON5 configurations in `configs/zenoh/` with command-line endpoint overrides
 //! ([`session`]), the [`shell`] that turns samples into inputs of one drone's sans-IO
 //! `onboard` core and its outputs into publications, and the async [`driver`] that
-//! runs that shell on tokio; and the CPU time of a peer process ([`cpu`]), which
-//! `swarm run --zenoh` reports.
+//! runs that shell on tokio.
 //!
 //! It does not decide anything about the method: the agent does. It does not model the
 //! radio: in emulated mode the `net-emulator` peer does, on hardware the real radio.
 
-pub mod cpu;
 pub mod driver;
 pub mod keys;
 pub mod messages;
