@@ -25,6 +25,6 @@ pub use metrics::{MetricsReport, RunMetrics, Summary};
 pub use protocol::Method;
 pub use scenario::{Scenario, ScenarioError, Variant};
 pub use simulation::{
-    LoggedEvent, RunResult, TeamEvents, centroid, deadlocked, run_scenario, run_variants,
-    team_at_goal,
+    LoggedEvent, Probe, RunResult, TeamEvents, centroid, deadlocked, run_scenario,
+    run_scenario_probed, run_variants, team_at_goal,
 };

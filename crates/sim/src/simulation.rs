@@ -71,6 +71,30 @@ pub fn run_scenario(scenario: &Scenario, variant: usize, seed: u64) -> Result<Ru
     Simulation::new(scenario, v, seed)?.run()
 }
 
+/// Sees every input the run hands a drone's onboard core and every output it takes from
+/// it, in order: for tests that replay a drone's life through another shell.
+pub trait Probe {
+    fn input(&mut self, agent: AgentId, input: &Input<'_>);
+    fn output(&mut self, agent: AgentId, output: &Output);
+}
+
+/// [`run_scenario`] with a [`Probe`] on every core.
+pub fn run_scenario_probed(
+    scenario: &Scenario,
+    variant: usize,
+    seed: u64,
+    probe: &mut dyn Probe,
+) -> Result<RunResult, SimError> {
+    let variants = scenario.variants();
+    let v = *variants.get(variant).ok_or(SimError::NoSuchVariant {
+        variant,
+        count: variants.len(),
+    })?;
+    let mut sim = Simulation::new(scenario, v, seed)?;
+    sim.probe = Some(probe);
+    sim.run()
+}
+
 /// Runs the given variants on `workers` threads (at least one); results in the order of
 /// `variants`. Each run is independent and deterministic, so the split over threads does
 /// not change any result.
@@ -176,6 +200,7 @@ struct Simulation<'a> {
     team_events: TeamEvents,
     time_to_goal: Option<f64>,
     centroid_history: Vec<(f64, Vec<Vec3>)>,
+    probe: Option<&'a mut dyn Probe>,
 }
 
 impl<'a> Simulation<'a> {
@@ -252,6 +277,7 @@ impl<'a> Simulation<'a> {
             team_events: TeamEvents::default(),
             time_to_goal: None,
             centroid_history: Vec::new(),
+            probe: None,
         })
     }
 
@@ -419,9 +445,15 @@ impl<'a> Simulation<'a> {
 
     /// Hands `input` to drone `i`'s onboard software at `now` and carries out its outputs.
     fn handle(&mut self, i: usize, now: f64, input: Input<'_>) {
-        self.drones[i].onboard.handle(input);
         let id = self.drones[i].id;
+        if let Some(p) = self.probe.as_mut() {
+            p.input(id, &input);
+        }
+        self.drones[i].onboard.handle(input);
         while let Some(out) = self.drones[i].onboard.poll_output() {
+            if let Some(p) = self.probe.as_mut() {
+                p.output(id, &out);
+            }
             match out {
                 Output::Broadcast(bytes) => {
                     self.radio.broadcast(now, id, &bytes, &self.positions);
