@@ -15,7 +15,7 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::api::*;
-use crate::clock::{Phases, Schedule, Slot};
+use crate::clock::{Phases, RoundId, Schedule};
 use crate::consensus::{agreed_obstacles, own_obstacles, reports};
 use crate::flood::Store;
 use crate::formation_step::{FormationStep, Found, Member};
@@ -27,6 +27,11 @@ use crate::wire::{
     self, Announce, Body, Candidate, DigestEntry, Envelope, Item, Key, MAX_MESSAGE_BYTES,
     MergeOffer, Row, TeamSummary, WireGoalRegion, WireReference, canonical_rows, polytope_of,
     rows_of, to3,
+};
+
+/// The phases of an epoch whose own are not known yet: one round each.
+const SHORTEST_PHASES: Phases = Phases {
+    rounds_per_phase: 1,
 };
 
 /// Protocol parameters beyond the thesis's, with defaults that suit `f_f = 1 Hz` and
@@ -184,9 +189,9 @@ struct Observation {
 #[derive(Debug, Clone)]
 struct Heard {
     /// Our global round when it arrived.
-    round: u64,
-    /// The latest slot the neighbour has broadcast in (its envelope's epoch and round).
-    slot: Slot,
+    heard_at: u64,
+    /// The latest round the neighbour has broadcast in (its envelope's epoch and round).
+    latest_round: RoundId,
     team: TeamId,
     known_summaries: Vec<(TeamId, u64)>,
 }
@@ -230,7 +235,8 @@ pub struct Agent {
     own_summary: Option<TeamSummary>,
     pending: Option<Pending>,
     observation: Option<Observation>,
-    cursor: Option<Slot>,
+    /// The next round to run: the first whose start has not been acted on.
+    next_round: Option<RoundId>,
     /// The epoch the agent started in: its rounds keep to their deadlines, since who
     /// the neighbours are is learnt in it.
     first_epoch: u64,
@@ -349,7 +355,7 @@ impl Agent {
             own_summary: None,
             pending: None,
             observation: None,
-            cursor: None,
+            next_round: None,
             first_epoch: 0,
             last_now: 0.0,
             work: None,
@@ -405,7 +411,7 @@ impl Agent {
         let mut out = Knowledge {
             epoch: k,
             diameter: w.diameter,
-            phase_rounds: w.phases.map_or(0, |p| p.d),
+            phase_rounds: w.phases.map_or(0, |p| p.rounds_per_phase),
             pending_merge: self
                 .pending
                 .as_ref()
@@ -481,7 +487,7 @@ impl Agent {
     }
 
     fn global_round_now(&self) -> u64 {
-        self.cursor
+        self.next_round
             .map(|c| self.schedule.global_round(c).saturating_sub(1))
             .unwrap_or(0)
     }
@@ -501,7 +507,7 @@ impl Agent {
 
     // ----- time ------------------------------------------------------------------
 
-    /// Runs every slot whose start has passed (a jump over several runs only the
+    /// Runs every round whose start has passed (a jump over several runs only the
     /// latest: the skipped rounds would only have sent stale messages; their
     /// computations run late through the phase flags).
     fn advance(&mut self, now: Time) {
@@ -512,21 +518,21 @@ impl Agent {
             return;
         }
         self.last_now = self.last_now.max(now);
-        if self.cursor.is_none() {
-            let s = self.schedule.slot_at(now);
+        if self.next_round.is_none() {
+            let s = self.schedule.round_at(now);
             for &m in &self.team.members {
                 self.claims.insert(s.epoch, m, self.team.id);
             }
-            self.cursor = Some(s);
+            self.next_round = Some(s);
             self.first_epoch = s.epoch;
         }
-        while let Some(cursor) = self.cursor {
-            if !self.schedule.reached(cursor, now) {
+        while let Some(next) = self.next_round {
+            if !self.schedule.reached(next, now) {
                 break;
             }
-            let latest = self.schedule.slot_at(now).max(cursor);
-            self.run_slot(latest);
-            self.cursor = Some(self.schedule.next(latest));
+            let latest = self.schedule.round_at(now).max(next);
+            self.run_round(latest);
+            self.next_round = Some(self.schedule.next(latest));
         }
     }
 
@@ -536,26 +542,26 @@ impl Agent {
     /// Round 0 starts with the epoch on the clock, and the rounds after the decision
     /// (claims, merge handshake) keep to theirs.
     fn run_early_rounds(&mut self) {
-        while let (Some(cursor), Some(work)) = (self.cursor, self.work.as_ref()) {
-            let decision = work.phases.unwrap_or(Phases { d: 1 }).decision();
+        while let (Some(next), Some(work)) = (self.next_round, self.work.as_ref()) {
+            let decision = work.phases.unwrap_or(SHORTEST_PHASES).decision();
             // A merge to commit or abort at this decision keeps the handshake's rounds
             // of Alg. 6 on the clock: the offers get the time before the decision
             // that the module doc of `merge` counts on.
             let commits = self
                 .pending
                 .as_ref()
-                .is_some_and(|p| p.effective == cursor.epoch + 1);
-            if cursor.epoch != work.epoch
-                || cursor.epoch == self.first_epoch
-                || cursor.round == 0
-                || cursor.round > decision
+                .is_some_and(|p| p.effective == next.epoch + 1);
+            if next.epoch != work.epoch
+                || next.epoch == self.first_epoch
+                || next.round == 0
+                || next.round > decision
                 || commits
             {
                 return;
             }
-            let before = Slot {
-                epoch: cursor.epoch,
-                round: cursor.round - 1,
+            let before = RoundId {
+                epoch: next.epoch,
+                round: next.round - 1,
             };
             let g = self.global_round_now();
             let timeout = self.neighbour_timeout();
@@ -564,19 +570,19 @@ impl Agent {
             let members = &self.team.members;
             let waiting = self.heard.iter().any(|(a, h)| {
                 members.binary_search(a).is_ok()
-                    && g.saturating_sub(h.round) <= timeout
-                    && h.slot < before
+                    && g.saturating_sub(h.heard_at) <= timeout
+                    && h.latest_round < before
             });
             if waiting {
                 return;
             }
             self.stats.early_rounds += 1;
-            self.run_slot(cursor);
-            self.cursor = Some(self.schedule.next(cursor));
+            self.run_round(next);
+            self.next_round = Some(self.schedule.next(next));
         }
     }
 
-    fn run_slot(&mut self, s: Slot) {
+    fn run_round(&mut self, s: RoundId) {
         let _span = tracing::debug_span!("agent", agent = self.config.id, iter = s.epoch).entered();
         if self.current_epoch() != Some(s.epoch) {
             self.begin_epoch(s.epoch);
@@ -585,7 +591,7 @@ impl Agent {
             .work
             .as_ref()
             .and_then(|w| w.phases)
-            .unwrap_or(Phases { d: 1 });
+            .unwrap_or(SHORTEST_PHASES);
         let (regions_done, rows_done, decided) =
             self.work.as_ref().map_or((true, true, true), |w| {
                 (w.regions_done, w.rows_done, w.decided)
@@ -720,7 +726,9 @@ impl Agent {
         };
         if let Some(w) = &mut self.work {
             w.diameter = diameter;
-            w.phases = Some(Phases { d });
+            w.phases = Some(Phases {
+                rounds_per_phase: d,
+            });
         }
         self.emit_team_if_changed();
     }
@@ -928,7 +936,7 @@ impl Agent {
             let live = |t: TeamId| {
                 heard
                     .values()
-                    .any(|h| h.team == t && g.saturating_sub(h.round) <= timeout)
+                    .any(|h| h.team == t && g.saturating_sub(h.heard_at) <= timeout)
             };
             merge::best_candidate(
                 &own,
@@ -1242,16 +1250,19 @@ impl Agent {
             summary,
             offers,
         } = body;
-        let slot = Slot {
+        let sent_in = RoundId {
             epoch,
             round: u32::from(round),
         };
-        let latest = self.heard.get(&sender).map_or(slot, |h| h.slot.max(slot));
+        let latest = self
+            .heard
+            .get(&sender)
+            .map_or(sent_in, |h| h.latest_round.max(sent_in));
         self.heard.insert(
             sender,
             Heard {
-                round: g,
-                slot: latest,
+                heard_at: g,
+                latest_round: latest,
                 team,
                 known_summaries: announce.known_summaries,
             },
@@ -1267,7 +1278,7 @@ impl Agent {
         let same_team = team == self.team.id;
         let their_next = announce.next_team;
         let members = &self.team.members;
-        let digest_round = self.schedule.global_round(Slot {
+        let digest_round = self.schedule.global_round(RoundId {
             epoch,
             round: u32::from(round),
         });
@@ -1378,11 +1389,11 @@ impl Agent {
     }
 
     /// The round's broadcast.
-    fn send_round(&mut self, s: Slot) {
+    fn send_round(&mut self, s: RoundId) {
         let me = self.config.id;
         let g = self.schedule.global_round(s);
         let timeout = self.neighbour_timeout();
-        let fresh = |h: &Heard| g.saturating_sub(h.round) <= timeout;
+        let fresh = |h: &Heard| g.saturating_sub(h.heard_at) <= timeout;
         // Only fresh entries are ever read: forget the rest, so that the map holds the
         // agents heard within the timeout, not every sender id ever seen.
         self.heard.retain(|_, h| fresh(h));

@@ -30,9 +30,10 @@
 //! epoch an agent runs, in which it learns who its neighbours are, and of an epoch
 //! whose decision commits or aborts a merge (the handshake's offers need the time).
 
-/// A point in the schedule: epoch and round.
+/// One flooding round of the schedule: the epoch and the round within it. Ordered by
+/// epoch, then round, which is the order the rounds run in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub struct Slot {
+pub struct RoundId {
     pub epoch: u64,
     pub round: u32,
 }
@@ -78,15 +79,15 @@ impl Schedule {
         epoch as f64 / self.f_f
     }
 
-    /// The start of a slot (the deadline of the slot before).
-    pub fn start(&self, s: Slot) -> f64 {
+    /// The start of a round (the deadline of the round before).
+    pub fn start(&self, s: RoundId) -> f64 {
         self.epoch_start(s.epoch) + f64::from(s.round) * self.round_duration
     }
 
-    /// The slot that is running at time `t` (times before 0 count as slot 0/0).
-    pub fn slot_at(&self, t: f64) -> Slot {
+    /// The round that is running at time `t` (times before 0 count as round 0 of epoch 0).
+    pub fn round_at(&self, t: f64) -> RoundId {
         if !(t.is_finite() && t > 0.0) {
-            return Slot { epoch: 0, round: 0 };
+            return RoundId { epoch: 0, round: 0 };
         }
         // Beyond 2^52 epochs times have no sub-epoch resolution left; clamping there
         // keeps every `epoch + 2` of the protocol far from overflow.
@@ -98,18 +99,18 @@ impl Schedule {
         let into = t - self.epoch_start(epoch);
         let round =
             ((into / self.round_duration + TIME_TOL).floor() as u32).min(self.rounds_per_epoch - 1);
-        Slot { epoch, round }
+        RoundId { epoch, round }
     }
 
-    /// The slot after `s`.
-    pub fn next(&self, s: Slot) -> Slot {
+    /// The round after `s`.
+    pub fn next(&self, s: RoundId) -> RoundId {
         if s.round + 1 >= self.rounds_per_epoch {
-            Slot {
+            RoundId {
                 epoch: s.epoch.saturating_add(1),
                 round: 0,
             }
         } else {
-            Slot {
+            RoundId {
                 epoch: s.epoch,
                 round: s.round + 1,
             }
@@ -117,36 +118,38 @@ impl Schedule {
     }
 
     /// A global round counter (for neighbour timeouts and versions).
-    pub fn global_round(&self, s: Slot) -> u64 {
+    pub fn global_round(&self, s: RoundId) -> u64 {
         s.epoch
             .saturating_mul(u64::from(self.rounds_per_epoch))
             .saturating_add(u64::from(s.round))
     }
 
     /// Whether the deadline of `s` (its start) has passed at time `t`.
-    pub fn reached(&self, s: Slot, t: f64) -> bool {
+    pub fn reached(&self, s: RoundId, t: f64) -> bool {
         self.start(s) <= t + TIME_TOL
     }
 }
 
-/// The rounds of one epoch's phases for `d` rounds per phase.
+/// The rounds of one epoch's phases (module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Phases {
-    pub d: u32,
+    /// `d`: the rounds each flooding phase lasts (`d_G` plus the slack, from 1 to
+    /// [`Schedule::max_phase_rounds`]).
+    pub rounds_per_phase: u32,
 }
 
 impl Phases {
     /// Round at whose start the regions are computed (after the obstacle flood).
     pub fn regions(&self) -> u32 {
-        self.d
+        self.rounds_per_phase
     }
     /// Round at whose start the intersection rows and merge candidates are computed.
     pub fn rows(&self) -> u32 {
-        2 * self.d
+        2 * self.rounds_per_phase
     }
     /// Round at whose start the team decides, computes its formation and claims.
     pub fn decision(&self) -> u32 {
-        3 * self.d
+        3 * self.rounds_per_phase
     }
 }
 
@@ -155,34 +158,34 @@ mod tests {
     use super::*;
 
     #[test]
-    fn slots_follow_the_shared_clock() {
+    fn rounds_follow_the_shared_clock() {
         let s = Schedule::new(1.0, 0.05).unwrap();
         assert_eq!(s.rounds_per_epoch, 20);
         assert_eq!(s.max_phase_rounds(), 5);
-        assert_eq!(s.slot_at(0.0), Slot { epoch: 0, round: 0 });
-        assert_eq!(s.slot_at(0.05), Slot { epoch: 0, round: 1 });
-        assert_eq!(s.slot_at(1.0), Slot { epoch: 1, round: 0 });
+        assert_eq!(s.round_at(0.0), RoundId { epoch: 0, round: 0 });
+        assert_eq!(s.round_at(0.05), RoundId { epoch: 0, round: 1 });
+        assert_eq!(s.round_at(1.0), RoundId { epoch: 1, round: 0 });
         assert_eq!(
-            s.slot_at(2.999),
-            Slot {
+            s.round_at(2.999),
+            RoundId {
                 epoch: 2,
                 round: 19
             }
         );
-        assert!(s.reached(Slot { epoch: 3, round: 0 }, 3.0));
+        assert!(s.reached(RoundId { epoch: 3, round: 0 }, 3.0));
         assert_eq!(
-            s.next(Slot {
+            s.next(RoundId {
                 epoch: 2,
                 round: 19
             }),
-            Slot { epoch: 3, round: 0 }
+            RoundId { epoch: 3, round: 0 }
         );
-        // An odd rate: every slot start maps back to its slot.
+        // An odd rate: every round start maps back to its round.
         let s = Schedule::new(0.7, 0.11).unwrap();
         for e in 0..50 {
             for r in 0..s.rounds_per_epoch {
-                let slot = Slot { epoch: e, round: r };
-                assert_eq!(s.slot_at(s.start(slot)), slot);
+                let id = RoundId { epoch: e, round: r };
+                assert_eq!(s.round_at(s.start(id)), id);
             }
         }
         assert!(Schedule::new(1.0, 0.3).is_none());
