@@ -20,7 +20,7 @@ use crate::consensus::{agreed_obstacles, own_obstacles, reports};
 use crate::flood::Store;
 use crate::formation_step::{FormationStep, Found, Member};
 use crate::graph::CommGraph;
-use crate::merge::{self, MergeConditions, OwnTeam, Pending};
+use crate::merge::{self, MergeConditions, OwnTeam, Pending, Stage};
 use crate::partition::IntersectionGraph;
 use crate::team::{Change, Claims, Team};
 use crate::wire::{
@@ -174,7 +174,7 @@ pub struct Knowledge {
     /// Members whose intersection rows are held.
     pub rows: Vec<AgentId>,
     /// The pending merge: `(from, to, effective epoch, stage)`.
-    pub pending_merge: Option<(TeamId, TeamId, u64, u8)>,
+    pub pending_merge: Option<(TeamId, TeamId, u64, Stage)>,
 }
 
 #[derive(Debug, Clone)]
@@ -985,7 +985,7 @@ impl Agent {
         // confirmation (stage 3), else abort.
         if let Some(p) = self.pending.take() {
             if p.effective == k + 1 {
-                if p.stage >= merge::PEER_SEEN {
+                if p.stage == Stage::PeerSeen {
                     let mut all = self.team.members.clone();
                     all.extend_from_slice(&p.peer_members);
                     self.next = Some(NextTeam {
@@ -996,7 +996,7 @@ impl Agent {
                         },
                     });
                 } else {
-                    tracing::debug!(stage = p.stage, "merge aborted");
+                    tracing::debug!(stage = p.stage.number(), "merge aborted");
                     self.stats.merge_aborts += 1;
                 }
             } else {
@@ -1067,7 +1067,7 @@ impl Agent {
                 to: c.team,
                 effective: k + 2,
                 peer_members: c.members.clone(),
-                stage: merge::PROPOSED,
+                stage: Stage::Proposed,
             };
             self.store.offer(Item::Stage {
                 from: p.from,
@@ -1349,7 +1349,7 @@ impl Agent {
                 stage,
             } => match &mut self.pending {
                 Some(p) if p.from == *from && p.to == *to && p.effective == *effective => {
-                    p.stage = p.stage.max((*stage).min(merge::PEER_SEEN));
+                    p.stage = p.stage.max(*stage);
                     true
                 }
                 _ => false,
@@ -1372,9 +1372,9 @@ impl Agent {
             return;
         }
         let stage = if offer.peer_seen {
-            merge::PEER_SEEN
+            Stage::PeerSeen
         } else {
-            merge::PEER_OFFERED
+            Stage::PeerOffered
         };
         if stage > p.stage {
             p.stage = stage;
@@ -1450,7 +1450,7 @@ impl Agent {
                 from: p.from,
                 to: p.to,
                 effective: p.effective,
-                peer_seen: p.stage >= merge::PEER_OFFERED,
+                peer_seen: p.stage >= Stage::PeerOffered,
             })
             .into_iter()
             .collect();

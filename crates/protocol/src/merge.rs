@@ -42,16 +42,63 @@
 use geom::HPolytope;
 use regions::intersection::region_size;
 use regions::mvie::MvieWorkspace;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
 use crate::api::{AgentId, Reference, TeamId};
 use crate::wire::{Candidate, Row, TeamSummary};
 
-/// Stage 1 of [`Pending`]: the team agreed to propose.
-pub const PROPOSED: u8 = 1;
-/// Stage 2: the peer's matching offer was received.
-pub const PEER_OFFERED: u8 = 2;
-/// Stage 3: the peer has seen our offer; commit at the decision point.
-pub const PEER_SEEN: u8 = 3;
+/// How far the handshake of a [`Pending`] merge has come (module doc). It only grows:
+/// the variants are ordered.
+///
+/// On the wire (flooded as [`crate::wire::Item::Stage`]) a stage is the byte of its
+/// number, 1 to 3; any other byte makes the message malformed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(into = "u8", try_from = "u8")]
+pub enum Stage {
+    /// 1: the team agreed to propose.
+    Proposed,
+    /// 2: the peer's matching offer was received (the peer wants us too).
+    PeerOffered,
+    /// 3: the peer has seen our offer (the peer knows we want it); commit at the
+    /// decision point.
+    PeerSeen,
+}
+
+impl Stage {
+    /// The stage's number, as it travels.
+    pub fn number(self) -> u8 {
+        match self {
+            Stage::Proposed => 1,
+            Stage::PeerOffered => 2,
+            Stage::PeerSeen => 3,
+        }
+    }
+}
+
+impl From<Stage> for u8 {
+    fn from(s: Stage) -> u8 {
+        s.number()
+    }
+}
+
+/// A stage number that is not 1, 2 or 3.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+#[error("merge stage {0} is not 1, 2 or 3")]
+pub struct UnknownStage(pub u8);
+
+impl TryFrom<u8> for Stage {
+    type Error = UnknownStage;
+
+    fn try_from(n: u8) -> Result<Self, UnknownStage> {
+        match n {
+            1 => Ok(Stage::Proposed),
+            2 => Ok(Stage::PeerOffered),
+            3 => Ok(Stage::PeerSeen),
+            _ => Err(UnknownStage(n)),
+        }
+    }
+}
 
 /// A merge this team has proposed.
 #[derive(Debug, Clone, PartialEq)]
@@ -61,7 +108,7 @@ pub struct Pending {
     pub effective: u64,
     /// The peer's member set, which with ours names the merged team.
     pub peer_members: Vec<AgentId>,
-    pub stage: u8,
+    pub stage: Stage,
 }
 
 /// The thresholds of the merge conditions of 3-2.

@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::api::{AgentId, DropReason, Reference, TeamId};
+use crate::merge::Stage;
 
 /// The format version this build speaks.
 pub const FORMAT_VERSION: u16 = 1;
@@ -317,13 +318,13 @@ pub enum Item {
         epoch: u64,
         candidate: Option<Candidate>,
     },
-    /// Stage of the merge handshake of `from` with `to` (1 proposed, 2 the peer's offer
-    /// seen, 3 the peer has seen ours), flooded in team `from`.
+    /// Stage of the merge handshake of `from` with `to` (proposed, the peer's offer
+    /// seen, the peer has seen ours), flooded in team `from`.
     Stage {
         from: TeamId,
         to: TeamId,
         effective: u64,
-        stage: u8,
+        stage: Stage,
     },
 }
 
@@ -358,7 +359,7 @@ impl Item {
                 origin,
                 ..
             } => Version(obstacle_time_key(observed_at), u32::MAX - origin),
-            Item::Stage { stage, .. } => Version(u64::from(stage), 0),
+            Item::Stage { stage, .. } => Version(u64::from(stage.number()), 0),
             _ => Version(0, 0),
         }
     }
@@ -721,5 +722,72 @@ mod tests {
         let mut bytes = encode(&sample()).unwrap();
         bytes.push(0);
         assert!(matches!(decode(&bytes, 7), Err(WireError::Malformed(_))));
+    }
+
+    /// Three stage items, encoded by the format as it was when a stage was a `u8`.
+    const STAGES_GOLDEN: &str = "010703bcb5e2b3c5c604aa0211000000000307bcb5e2b3c5c6042aac020107bcb5e2b3c5c6042aac020207bcb5e2b3c5c6042aac02030000";
+
+    fn stages_envelope() -> Envelope {
+        let team = TeamId(0x1234_5678_9abc);
+        let items = [Stage::Proposed, Stage::PeerOffered, Stage::PeerSeen]
+            .into_iter()
+            .map(|stage| Item::Stage {
+                from: team,
+                to: TeamId(42),
+                effective: 300,
+                stage,
+            })
+            .collect();
+        Envelope {
+            version: FORMAT_VERSION,
+            swarm: 7,
+            sender: 3,
+            team,
+            epoch: 298,
+            round: 17,
+            body: Body {
+                items,
+                ..Body::default()
+            },
+        }
+    }
+
+    fn hex(bytes: &[u8]) -> String {
+        bytes.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    #[test]
+    fn a_merge_stage_travels_as_the_byte_of_its_number() {
+        for (n, stage) in [
+            (1u8, Stage::Proposed),
+            (2, Stage::PeerOffered),
+            (3, Stage::PeerSeen),
+        ] {
+            assert_eq!(
+                postcard::to_stdvec(&stage).unwrap(),
+                postcard::to_stdvec(&n).unwrap()
+            );
+            assert_eq!(postcard::from_bytes::<Stage>(&[n]), Ok(stage));
+            assert_eq!(u64::from(stage.number()), u64::from(n));
+        }
+        // A whole envelope: the bytes of the format with `stage: u8`.
+        let bytes = encode(&stages_envelope()).unwrap();
+        assert_eq!(hex(&bytes), STAGES_GOLDEN);
+        assert_eq!(decode(&bytes, 7), Ok(stages_envelope()));
+    }
+
+    #[test]
+    fn an_unknown_merge_stage_is_malformed() {
+        let bytes = encode(&stages_envelope()).unwrap();
+        // The last item's stage, before the absent summary and the empty offers.
+        let at = bytes.len() - 3;
+        assert_eq!(bytes[at], 3);
+        for n in [0u8, 4, 0x7f, 0x80, 0xff] {
+            let mut b = bytes.clone();
+            b[at] = n;
+            let e = decode(&b, 7).unwrap_err();
+            assert!(matches!(e, WireError::Malformed(_)), "stage {n}: {e:?}");
+            assert_eq!(e.drop_reason(), DropReason::Malformed);
+        }
     }
 }

@@ -215,3 +215,45 @@ fn extreme_times_and_epochs_are_harmless() {
         .is_err()
     );
 }
+
+#[test]
+fn a_message_with_an_unknown_merge_stage_is_dropped_as_malformed() {
+    let env = Envelope {
+        version: wire::FORMAT_VERSION,
+        swarm: 0,
+        sender: 1,
+        team: TeamId(7),
+        epoch: 0,
+        round: 0,
+        body: wire::Body {
+            items: vec![wire::Item::Stage {
+                from: TeamId(7),
+                to: TeamId(8),
+                effective: 2,
+                stage: merge::Stage::PeerSeen,
+            }],
+            ..wire::Body::default()
+        },
+    };
+    let bytes = wire::encode(&env).unwrap();
+    // The item's stage, before the absent summary and the empty offers.
+    let at = bytes.len() - 3;
+    assert_eq!(bytes[at], 3);
+    for n in [0u8, 4, 0xff] {
+        let mut b = bytes.clone();
+        b[at] = n;
+        let mut a = fresh_agent();
+        a.handle(Input::Message {
+            now: 0.01,
+            bytes: &b,
+        });
+        let mut reasons = Vec::new();
+        while let Some(o) = a.poll_output() {
+            if let Output::Event(Event::Dropped { reason }) = o {
+                reasons.push(reason);
+            }
+        }
+        assert_eq!(reasons, vec![DropReason::Malformed], "stage {n}");
+        assert_eq!(a.stats().dropped.get("Malformed"), Some(&1), "stage {n}");
+    }
+}
