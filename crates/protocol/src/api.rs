@@ -160,13 +160,7 @@ pub enum DropReason {
     FromSelf,
 }
 
-/// Which regions the agent computes (the thesis's comparison, chapter 5).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Method {
-    /// The thesis: goal-directed regions, split and merge.
-    #[default]
-    Gdofcr,
-    /// The original approach \[2\]: regions without goal direction, no split or merge.
-    Original,
-}
+/// Which regions the agent computes (the thesis's comparison, chapter 5); the one type
+/// of the region problem, so that a scenario, a region problem and an agent mean the
+/// same by it.
+pub use regions::problem::Method;

@@ -2,7 +2,7 @@
 //! for everything that would make the computation meaningless before it starts.
 
 use geom::{ConvexPolytope3, RobotShape, Vec3};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::gdofcr::{AgentView, Obstacle, RegionParams};
@@ -32,12 +32,15 @@ pub struct BoundsSpec {
     pub max: [f64; 3],
 }
 
-/// Which region to compute: the thesis's GDOFCR or the original approach's IRIS region.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+/// Which regions to compute: the thesis's GDOFCR or the original approach's IRIS region
+/// (the thesis's comparison, chapter 5).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
+    /// The thesis: goal-directed regions, split and merge.
     #[default]
     Gdofcr,
+    /// The original approach \[2\]: regions without goal direction, no split or merge.
     Original,
 }
 
