@@ -4,10 +4,10 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
-use formation::{FormationSettings, MAX_TEAM_SIZE, TemplateLibrary};
+use formation::{FormationError, FormationSettings, MAX_TEAM_SIZE, TemplateLibrary};
 use geom::{HPolytope, Vec3, Vec4};
 use nalgebra::DMatrix;
-use regions::gdofcr::{AgentView, Obstacle, RegionComputer, RegionParams};
+use regions::gdofcr::{AgentView, Obstacle, RegionComputer, RegionError, RegionParams};
 use regions::goal::preferred_velocity;
 use regions::intersection::relative_intersection_size;
 use regions::mvie::MvieWorkspace;
@@ -118,10 +118,18 @@ impl AgentConfig {
     }
 }
 
+/// Why [`Agent::new`] refused a configuration; every variant names the key.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ConfigError {
+    /// `key` holds a value it does not accept; `reason` says which and why.
     #[error("{key}: {reason}")]
     Invalid { key: &'static str, reason: String },
+    /// `region`: the region parameters.
+    #[error("region: {0}")]
+    Region(#[source] RegionError),
+    /// `formation`: the formation settings.
+    #[error("formation: {0}")]
+    Formation(#[source] FormationError),
 }
 
 fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
@@ -289,12 +297,9 @@ impl Agent {
                 format!("must be positive, got {}", config.d_p),
             ));
         }
-        config
-            .region
-            .validate()
-            .map_err(|e| invalid("region", e.to_string()))?;
-        let formation = FormationStep::new(config.formation.clone())
-            .map_err(|e| invalid("formation", e.to_string()))?;
+        config.region.validate().map_err(ConfigError::Region)?;
+        let formation =
+            FormationStep::new(config.formation.clone()).map_err(ConfigError::Formation)?;
         let t = &config.tuning;
         if !(t.split_threshold.is_finite() && t.split_threshold >= 0.0) {
             return Err(invalid(
@@ -1646,6 +1651,25 @@ mod tests {
             a.store.get(&Key::Claim { epoch: 1, agent: 2 }),
             Some(Item::Claim { team, .. }) if *team == mine
         ));
+    }
+
+    #[test]
+    fn invalid_region_and_formation_settings_keep_their_error_as_the_source() {
+        use std::error::Error as _;
+        let reference = Reference::Fixed {
+            position: Vec3::zeros(),
+        };
+        let mut c = AgentConfig::with_defaults(1, vec![1]);
+        c.region.tau = -1.0;
+        let e = Agent::new(c, reference.clone()).unwrap_err();
+        assert!(matches!(e, ConfigError::Region(_)), "{e:?}");
+        let source = e.source().expect("a source").to_string();
+        assert_eq!(e.to_string(), format!("region: {source}"));
+        let mut c = AgentConfig::with_defaults(1, vec![1]);
+        c.formation.weights.scale = f64::NAN;
+        let e = Agent::new(c, reference).unwrap_err();
+        assert!(matches!(e, ConfigError::Formation(_)), "{e:?}");
+        assert!(e.source().is_some());
     }
 
     #[test]

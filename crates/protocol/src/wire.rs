@@ -55,7 +55,7 @@ pub mod limits {
     pub const KNOWN_SUMMARIES: usize = 64;
 }
 
-/// Why bytes did not decode into a usable envelope.
+/// Why bytes did not decode into a usable envelope (or an envelope did not encode).
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum WireError {
     #[error("message of {len} bytes exceeds the limit of {max}")]
@@ -65,7 +65,13 @@ pub enum WireError {
     #[error("swarm {got}, expected {expected}")]
     WrongSwarm { got: u32, expected: u32 },
     #[error("undecodable: {0}")]
-    Malformed(String),
+    Malformed(#[source] postcard::Error),
+    /// The envelope ended before the message did.
+    #[error("undecodable: {0} trailing bytes")]
+    TrailingBytes(usize),
+    /// [`encode`] failed (not a drop reason: nothing was received).
+    #[error("unencodable: {0}")]
+    Unencodable(#[source] postcard::Error),
     #[error("{what}: {count} exceeds the limit of {max}")]
     TooMany {
         what: &'static str,
@@ -86,6 +92,8 @@ impl WireError {
             WireError::WrongVersion { .. } => DropReason::WrongVersion,
             WireError::WrongSwarm { .. } => DropReason::WrongSwarm,
             WireError::Malformed(_)
+            | WireError::TrailingBytes(_)
+            | WireError::Unencodable(_)
             | WireError::TooMany { .. }
             | WireError::NonFinite(_)
             | WireError::Invalid(_) => DropReason::Malformed,
@@ -434,7 +442,7 @@ pub fn canonical_rows(p: &HPolytope<4>) -> Vec<Row> {
 
 /// Serialises an envelope.
 pub fn encode(env: &Envelope) -> Result<Vec<u8>, WireError> {
-    postcard::to_stdvec(env).map_err(|e| WireError::Malformed(e.to_string()))
+    postcard::to_stdvec(env).map_err(WireError::Unencodable)
 }
 
 /// Decodes and validates one message for swarm `swarm` (module doc). Total: never
@@ -446,8 +454,7 @@ pub fn decode(bytes: &[u8], swarm: u32) -> Result<Envelope, WireError> {
             max: MAX_MESSAGE_BYTES,
         });
     }
-    let (header, _) = postcard::take_from_bytes::<Header>(bytes)
-        .map_err(|e| WireError::Malformed(e.to_string()))?;
+    let (header, _) = postcard::take_from_bytes::<Header>(bytes).map_err(WireError::Malformed)?;
     if header.version != FORMAT_VERSION {
         return Err(WireError::WrongVersion {
             got: header.version,
@@ -459,13 +466,9 @@ pub fn decode(bytes: &[u8], swarm: u32) -> Result<Envelope, WireError> {
             expected: swarm,
         });
     }
-    let (env, rest) = postcard::take_from_bytes::<Envelope>(bytes)
-        .map_err(|e| WireError::Malformed(e.to_string()))?;
+    let (env, rest) = postcard::take_from_bytes::<Envelope>(bytes).map_err(WireError::Malformed)?;
     if !rest.is_empty() {
-        return Err(WireError::Malformed(format!(
-            "{} trailing bytes",
-            rest.len()
-        )));
+        return Err(WireError::TrailingBytes(rest.len()));
     }
     validate(&env)?;
     Ok(env)
@@ -721,7 +724,11 @@ mod tests {
     fn trailing_bytes_are_malformed() {
         let mut bytes = encode(&sample()).unwrap();
         bytes.push(0);
-        assert!(matches!(decode(&bytes, 7), Err(WireError::Malformed(_))));
+        assert_eq!(decode(&bytes, 7), Err(WireError::TrailingBytes(1)));
+        assert_eq!(
+            WireError::TrailingBytes(1).drop_reason(),
+            DropReason::Malformed
+        );
     }
 
     /// Three stage items, encoded by the format as it was when a stage was a `u8`.
@@ -787,6 +794,7 @@ mod tests {
             b[at] = n;
             let e = decode(&b, 7).unwrap_err();
             assert!(matches!(e, WireError::Malformed(_)), "stage {n}: {e:?}");
+            assert!(std::error::Error::source(&e).is_some(), "stage {n}");
             assert_eq!(e.drop_reason(), DropReason::Malformed);
         }
     }
