@@ -150,20 +150,7 @@ impl RadioConfig {
                 ));
             }
         }
-        match self.latency {
-            Latency::Fixed { s } => non_negative("radio.latency.s", s)?,
-            Latency::Uniform { lo, hi } => {
-                non_negative("radio.latency.lo", lo)?;
-                non_negative("radio.latency.hi", hi)?;
-                if hi < lo {
-                    return Err(invalid("radio.latency.hi", hi, "at least radio.latency.lo"));
-                }
-            }
-            Latency::Normal { mean, std } => {
-                non_negative("radio.latency.mean", mean)?;
-                non_negative("radio.latency.std", std)?;
-            }
-        }
+        validate_latency("radio.latency", "at least radio.latency.lo", &self.latency)?;
         match self.loss {
             Loss::None => {}
             Loss::Bernoulli { p } => probability("radio.loss.p", p)?,
@@ -188,6 +175,31 @@ impl RadioConfig {
         }
         Ok(())
     }
+}
+
+/// Checks a latency distribution; errors name `<key>.s`, `<key>.lo`, ...; `hi_expected` is
+/// what an error says `<key>.hi` below `<key>.lo` should have been.
+pub(crate) fn validate_latency(
+    key: &str,
+    hi_expected: &'static str,
+    latency: &Latency,
+) -> Result<(), RadioError> {
+    let sub = |k: &str| format!("{key}.{k}");
+    match *latency {
+        Latency::Fixed { s } => non_negative(&sub("s"), s)?,
+        Latency::Uniform { lo, hi } => {
+            non_negative(&sub("lo"), lo)?;
+            non_negative(&sub("hi"), hi)?;
+            if hi < lo {
+                return Err(invalid(&sub("hi"), hi, hi_expected));
+            }
+        }
+        Latency::Normal { mean, std } => {
+            non_negative(&sub("mean"), mean)?;
+            non_negative(&sub("std"), std)?;
+        }
+    }
+    Ok(())
 }
 
 pub(crate) fn invalid(key: &str, value: f64, expected: &'static str) -> RadioError {

@@ -32,7 +32,8 @@ pub struct Counters {
     pub lost_random: u64,
     /// Lost by Gilbert-Elliott loss in the bad state.
     pub lost_burst: u64,
-    /// Sender and receiver in different partition groups at send time.
+    /// Sender and receiver in different partition groups at send time, or the link cut by a
+    /// one-way partition.
     pub lost_partition: u64,
     /// Sender crashed at send time, or receiver crashed at send or at delivery time.
     pub lost_crashed: u64,

@@ -1,11 +1,11 @@
 //! The fault timeline of a scenario (`[[faults]]`) and partitions.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use serde::{Deserialize, Serialize};
 
 use crate::NodeId;
-use crate::config::{RadioError, invalid, probability};
+use crate::config::{Latency, RadioError, invalid, probability, validate_latency};
 
 /// One entry of the fault timeline: `fault` takes effect at simulated time `at` (seconds).
 ///
@@ -29,12 +29,28 @@ pub enum Fault {
         /// Disjoint groups of nodes.
         groups: Vec<Vec<NodeId>>,
     },
-    /// Remove the partition: everyone talks again (range, loss and crashes still apply).
+    /// Frames from a node of a listed group reach only the nodes of that group, while the
+    /// group still hears everyone: the links out of the group are cut one way. Groups may
+    /// overlap; a node in several groups reaches only the nodes in all of them. Replaces any
+    /// earlier one-way partition and applies together with a [`Fault::Partition`] (a frame
+    /// must pass both).
+    OneWayPartition {
+        /// Groups of nodes heard only within their group.
+        groups: Vec<Vec<NodeId>>,
+    },
+    /// Remove the partition and the one-way partition: everyone talks again (range, loss and
+    /// crashes still apply).
     Heal,
     /// Replace the random loss model by Bernoulli loss with probability `p`.
     Loss {
         /// Loss probability.
         p: f64,
+    },
+    /// Replace the latency model for the frames sent from then on (frames on their way keep
+    /// their arrival time).
+    Latency {
+        /// The new latency distribution.
+        latency: Latency,
     },
     /// The node neither sends nor receives until restarted.
     Crash {
@@ -61,7 +77,7 @@ pub(crate) fn validate_faults(faults: &[FaultEvent]) -> Result<(), RadioError> {
         match &event.fault {
             Fault::Loss { p } => probability(&format!("faults[{i}].p"), *p)?,
             Fault::Partition { groups } => {
-                let mut seen = std::collections::BTreeSet::new();
+                let mut seen = BTreeSet::new();
                 for node in groups.iter().flatten() {
                     if !seen.insert(*node) {
                         return Err(RadioError::NodeListedTwice {
@@ -71,7 +87,13 @@ pub(crate) fn validate_faults(faults: &[FaultEvent]) -> Result<(), RadioError> {
                     }
                 }
             }
-            Fault::Heal | Fault::Crash { .. } | Fault::Restart { .. } => {}
+            Fault::Latency { latency } => {
+                validate_latency(&format!("faults[{i}].latency"), "at least its lo", latency)?
+            }
+            Fault::OneWayPartition { .. }
+            | Fault::Heal
+            | Fault::Crash { .. }
+            | Fault::Restart { .. } => {}
         }
     }
     Ok(())
@@ -104,6 +126,27 @@ impl Partition {
     }
 }
 
+/// The groups of a one-way partition ([`Fault::OneWayPartition`]).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub(crate) struct OneWayPartition {
+    groups: Vec<BTreeSet<NodeId>>,
+}
+
+impl OneWayPartition {
+    pub(crate) fn new(groups: &[Vec<NodeId>]) -> Self {
+        OneWayPartition {
+            groups: groups.iter().map(|g| g.iter().copied().collect()).collect(),
+        }
+    }
+
+    /// Whether a frame from `from` reaches `to`: `to` is in every group `from` is in.
+    pub(crate) fn passes(&self, from: NodeId, to: NodeId) -> bool {
+        self.groups
+            .iter()
+            .all(|g| !g.contains(&from) || g.contains(&to))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -115,6 +158,23 @@ mod tests {
         assert!(!p.same_group(1, 2));
         assert!(p.same_group(7, 9));
         assert!(!p.same_group(7, 0));
+    }
+
+    #[test]
+    fn one_way_groups_are_heard_only_within_but_hear_everyone() {
+        let p = OneWayPartition::new(&[vec![0, 1], vec![1, 2]]);
+        // 0 is in the first group only: it reaches 1, not 2 or an unlisted node.
+        assert!(p.passes(0, 1));
+        assert!(!p.passes(0, 2));
+        assert!(!p.passes(0, 7));
+        // 1 is in both: it reaches no one else (no other node is in both).
+        assert!(!p.passes(1, 0));
+        assert!(!p.passes(1, 2));
+        // Everyone reaches the groups from outside, and unlisted nodes each other.
+        assert!(p.passes(7, 0));
+        assert!(p.passes(7, 1));
+        assert!(p.passes(2, 1));
+        assert!(p.passes(7, 9));
     }
 
     #[test]
@@ -140,6 +200,14 @@ mod tests {
             at = 10.0
             kind = "loss"
             p = 0.2
+            [[faults]]
+            at = 11.0
+            kind = "one_way_partition"
+            groups = [[0, 1], [1, 2]]
+            [[faults]]
+            at = 12
+            kind = "latency"
+            latency = { kind = "uniform", lo = 0.002, hi = 0.01 }
             "#,
         )
         .expect("valid timeline");
@@ -164,6 +232,21 @@ mod tests {
                     at: 10.0,
                     fault: Fault::Loss { p: 0.2 }
                 },
+                FaultEvent {
+                    at: 11.0,
+                    fault: Fault::OneWayPartition {
+                        groups: vec![vec![0, 1], vec![1, 2]]
+                    }
+                },
+                FaultEvent {
+                    at: 12.0,
+                    fault: Fault::Latency {
+                        latency: Latency::Uniform {
+                            lo: 0.002,
+                            hi: 0.01
+                        }
+                    }
+                },
             ]
         );
         assert!(validate_faults(&s.faults).is_ok());
@@ -184,6 +267,16 @@ mod tests {
         assert_eq!(
             validate_faults(&bad_p).map_err(|e| e.key().to_owned()),
             Err("faults[1].p".into())
+        );
+        let bad_latency = [FaultEvent {
+            at: 1.0,
+            fault: Fault::Latency {
+                latency: Latency::Uniform { lo: 0.01, hi: 0.0 },
+            },
+        }];
+        assert_eq!(
+            validate_faults(&bad_latency).map_err(|e| e.key().to_owned()),
+            Err("faults[0].latency.hi".into())
         );
         let bad_at = [FaultEvent {
             at: f64::NAN,

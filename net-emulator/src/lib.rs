@@ -2,8 +2,8 @@
 //! which nodes receive it and when. It models range (unit disk of radius `r_C` on true
 //! positions, optionally with a loss band towards the edge), latency with jitter, random loss
 //! (Bernoulli or Gilbert-Elliott bursts per directed link), duplication, per-link bandwidth with
-//! FIFO queues, partitions and crashed nodes, from a fault timeline or injected live, and it
-//! counts the fate of every frame. The same library serves the in-process deterministic
+//! FIFO queues, partitions (both ways or one way) and crashed nodes, from a fault timeline or
+//! injected live, and it counts the fate of every frame. The same library serves the in-process deterministic
 //! simulator and the emulator peer that relays agent traffic, so a fault experiment means the
 //! same thing in both. It does no I/O, reads no clock and starts no threads: time is passed in,
 //! and all randomness comes from one ChaCha8 generator seeded by the caller. It does not model
@@ -17,7 +17,8 @@
 //! through these steps; the first that fails decides its fate:
 //!
 //! 1. sender or receiver crashed → `lost_crashed`;
-//! 2. different partition groups → `lost_partition` (a partition lists groups; all nodes not
+//! 2. different partition groups, or a one-way partition keeps the sender's frames within a
+//!    group the receiver is not in → `lost_partition` (a partition lists groups; all nodes not
 //!    listed together form one further group);
 //! 3. distance from the true positions at send time `> range` (or sender without a position)
 //!    → `lost_range`; a receiver at exactly `range` is in range; with a loss band, loss rises
@@ -29,8 +30,9 @@
 //! 6. each copy enters the directed link's FIFO queue (only with `bandwidth_bps`): it is sent
 //!    when the previous frame has left and occupies the link for `size * 8 / bandwidth_bps`; if
 //!    `queue_limit` frames are still queued or on the air it is dropped (`dropped_queue`);
-//! 7. each copy arrives one latency draw after leaving the queue, and is delivered by
-//!    `poll_delivery` unless its receiver is crashed at that time (`lost_crashed`).
+//! 7. each copy arrives one latency draw after leaving the queue (from the latency model in
+//!    force at send time: the configured one, or the last `Latency` fault's), and is delivered
+//!    by `poll_delivery` unless its receiver is crashed at that time (`lost_crashed`).
 //!
 //! The order follows Linux netem (loss, duplication, queue limit, delay). Lost frames take no
 //! air time. Range and partition are decided at send time: a receiver moving out of range or

@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::NodeId;
 use crate::config::{Latency, Loss, RadioConfig, RadioError};
 use crate::counters::{Fate, RadioCounters};
-use crate::fault::{Fault, FaultEvent, Partition, validate_faults};
+use crate::fault::{Fault, FaultEvent, OneWayPartition, Partition, validate_faults};
 
 /// A frame handed to its receiver.
 #[derive(Debug, Clone, PartialEq)]
@@ -71,6 +71,8 @@ pub struct Radio {
     config: RadioConfig,
     /// Current random-loss model (the configured one until a `Loss` fault replaces it).
     loss: Loss,
+    /// Current latency model (the configured one until a `Latency` fault replaces it).
+    latency: Latency,
     /// Timeline sorted by time (stable: equal times keep their given order).
     timeline: Vec<FaultEvent>,
     /// Index of the first timeline event not yet applied.
@@ -83,6 +85,7 @@ pub struct Radio {
     /// Latest time passed in; live faults take effect at this time.
     clock: f64,
     partition: Option<Partition>,
+    one_way: Option<OneWayPartition>,
     links: BTreeMap<(NodeId, NodeId), Link>,
     pending: BinaryHeap<Reverse<InFlight>>,
     next_seq: u64,
@@ -104,6 +107,7 @@ impl Radio {
         timeline.sort_by(|a, b| a.at.total_cmp(&b.at));
         Ok(Radio {
             loss: config.loss,
+            latency: config.latency,
             config,
             timeline,
             next_fault: 0,
@@ -112,6 +116,7 @@ impl Radio {
             crash_history: BTreeMap::new(),
             clock: f64::NEG_INFINITY,
             partition: None,
+            one_way: None,
             links: BTreeMap::new(),
             pending: BinaryHeap::new(),
             next_seq: 0,
@@ -128,6 +133,11 @@ impl Radio {
     /// The random-loss model now in force.
     pub fn loss(&self) -> &Loss {
         &self.loss
+    }
+
+    /// The latency model now in force.
+    pub fn latency(&self) -> &Latency {
+        &self.latency
     }
 
     /// Broadcast by `from` at `now`; `positions` gives every node's true position now (nodes
@@ -198,6 +208,11 @@ impl Radio {
         {
             return self.counters.record(to, Fate::LostPartition);
         }
+        if let Some(one_way) = &self.one_way
+            && !one_way.passes(f.from, to)
+        {
+            return self.counters.record(to, Fate::LostPartition);
+        }
         let Some(origin) = f.origin else {
             return self.counters.record(to, Fate::LostRange);
         };
@@ -234,7 +249,7 @@ impl Radio {
                 },
                 None => f.now,
             };
-            let at = departs + sample_latency(&self.config.latency, &mut self.rng);
+            let at = departs + sample_latency(&self.latency, &mut self.rng);
             let bytes = shared.get_or_insert_with(|| Arc::from(bytes)).clone();
             self.pending.push(Reverse(InFlight {
                 at,
@@ -373,8 +388,12 @@ impl Radio {
     fn apply_fault_at(&mut self, at: f64, fault: &Fault) {
         match fault {
             Fault::Partition { groups } => self.partition = Some(Partition::new(groups)),
+            Fault::OneWayPartition { groups } => {
+                self.one_way = Some(OneWayPartition::new(groups));
+            }
             Fault::Heal => self.heal(),
             Fault::Loss { p } => self.set_loss(*p),
+            Fault::Latency { latency } => self.latency = *latency,
             Fault::Crash { node } => self.crash_at(at, *node),
             Fault::Restart { node } => self.restart_at(at, *node),
         }
@@ -416,6 +435,7 @@ impl Radio {
         !self.crashed.contains(&a)
             && !self.crashed.contains(&b)
             && self.partition.as_ref().is_none_or(|p| p.same_group(a, b))
+            && self.one_way.as_ref().is_none_or(|p| p.passes(a, b))
     }
 
     /// Counters of every fate, in total and per node.
@@ -429,9 +449,10 @@ impl Radio {
         self.partition = Some(Partition::new(&groups));
     }
 
-    /// Removes the partition.
+    /// Removes the partition and the one-way partition.
     pub fn heal(&mut self) {
         self.partition = None;
+        self.one_way = None;
     }
 
     /// Replaces the random-loss model by Bernoulli loss `p`, clamped to `[0, 1]`; a NaN `p`

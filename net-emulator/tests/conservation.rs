@@ -13,12 +13,16 @@ fn probability() -> impl Strategy<Value = f64> {
     prop_oneof![Just(0.0), Just(1.0), 0.0..=1.0]
 }
 
-fn config() -> impl Strategy<Value = RadioConfig> {
-    let latency = prop_oneof![
+fn latency() -> impl Strategy<Value = Latency> {
+    prop_oneof![
         (0.0..0.05).prop_map(|s| Latency::Fixed { s }),
         (0.0..0.02, 0.0..0.05).prop_map(|(lo, w)| Latency::Uniform { lo, hi: lo + w }),
         (0.0..0.02, 0.0..0.02).prop_map(|(mean, std)| Latency::Normal { mean, std }),
-    ];
+    ]
+}
+
+fn config() -> impl Strategy<Value = RadioConfig> {
+    let latency = latency();
     let loss = prop_oneof![
         Just(Loss::None),
         probability().prop_map(|p| Loss::Bernoulli { p }),
@@ -61,8 +65,11 @@ fn fault() -> impl Strategy<Value = Fault> {
     prop_oneof![
         proptest::collection::vec(proptest::collection::vec(node(), 0..4), 0..3)
             .prop_map(|groups| Fault::Partition { groups }),
+        proptest::collection::vec(proptest::collection::vec(node(), 0..4), 0..3)
+            .prop_map(|groups| Fault::OneWayPartition { groups }),
         Just(Fault::Heal),
         probability().prop_map(|p| Fault::Loss { p }),
+        latency().prop_map(|latency| Fault::Latency { latency }),
         node().prop_map(|node| Fault::Crash { node }),
         node().prop_map(|node| Fault::Restart { node }),
     ]

@@ -322,6 +322,86 @@ fn partition_and_heal_from_the_timeline() {
 }
 
 #[test]
+fn one_way_partition_mutes_a_group_beyond_itself_but_lets_it_hear() {
+    let faults = vec![
+        FaultEvent {
+            at: 1.0,
+            fault: Fault::OneWayPartition {
+                groups: vec![vec![0, 1]],
+            },
+        },
+        FaultEvent {
+            at: 2.0,
+            fault: Fault::Heal,
+        },
+    ];
+    let mut r = Radio::new(RadioConfig::default(), faults, 1).expect("valid");
+    let positions = [(0, at(0.0)), (1, at(1.0)), (2, at(2.0)), (3, at(2.5))];
+    let mut heard = Vec::new();
+    for t in [0.5, 1.0, 1.5, 2.0] {
+        r.broadcast(t, 0, b"x", &positions);
+        r.broadcast(t, 2, b"y", &positions);
+        heard.push(
+            drain(&mut r, t + 0.1)
+                .iter()
+                .map(|d| (d.from, d.to))
+                .collect::<Vec<_>>(),
+        );
+    }
+    let all = vec![(0, 1), (0, 2), (0, 3), (2, 0), (2, 1), (2, 3)];
+    // 0 reaches only 1; 2, outside the group, still reaches 0 and 1.
+    let one_way = vec![(0, 1), (2, 0), (2, 1), (2, 3)];
+    assert_eq!(heard, vec![all.clone(), one_way.clone(), one_way, all]);
+    assert_eq!(r.counters().total.lost_partition, 4);
+}
+
+#[test]
+fn one_way_and_two_way_partitions_apply_together_until_healed() {
+    let mut r = radio(RadioConfig::default());
+    let positions = [(0, at(0.0)), (1, at(1.0)), (2, at(2.0))];
+    r.set_partition(vec![vec![0, 1]]);
+    r.apply_fault(&Fault::OneWayPartition {
+        groups: vec![vec![1]],
+    });
+    let talks: Vec<(NodeId, NodeId)> = [(0, 1), (1, 0), (0, 2), (2, 1)]
+        .into_iter()
+        .filter(|&(a, b)| r.can_talk(a, b))
+        .collect();
+    assert_eq!(talks, vec![(0, 1)]);
+    for from in 0..3 {
+        r.broadcast(0.0, from, b"x", &positions);
+    }
+    let got: Vec<(NodeId, NodeId)> = drain(&mut r, 1.0).iter().map(|d| (d.from, d.to)).collect();
+    assert_eq!(got, vec![(0, 1)]);
+    r.heal();
+    assert!(r.can_talk(1, 2) && r.can_talk(2, 0));
+}
+
+#[test]
+fn a_latency_fault_applies_to_the_frames_sent_after_it() {
+    let faults = vec![FaultEvent {
+        at: 1.0,
+        fault: Fault::Latency {
+            latency: Latency::Fixed { s: 0.5 },
+        },
+    }];
+    let config = RadioConfig {
+        latency: Latency::Fixed { s: 0.25 },
+        ..RadioConfig::default()
+    };
+    let mut r = Radio::new(config, faults, 1).expect("valid");
+    let positions = [(0, at(0.0)), (1, at(1.0))];
+    for t in [0.0, 0.875, 1.0, 1.5] {
+        r.broadcast(t, 0, b"x", &positions);
+    }
+    let arrivals: Vec<f64> = drain(&mut r, 10.0).iter().map(|d| d.at).collect();
+    // The frame sent at 0.875 is on its way when the fault applies: it keeps its latency.
+    assert_eq!(arrivals, vec![0.25, 1.125, 1.5, 2.0]);
+    assert_eq!(r.latency(), &Latency::Fixed { s: 0.5 });
+    assert_eq!(r.config().latency, Latency::Fixed { s: 0.25 });
+}
+
+#[test]
 fn partition_and_heal_live() {
     let mut r = radio(RadioConfig::default());
     let positions = [(0, at(0.0)), (1, at(1.0)), (2, at(2.0))];

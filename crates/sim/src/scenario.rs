@@ -643,8 +643,10 @@ impl Scenario {
         for (i, f) in self.faults.iter().enumerate() {
             let nodes: Vec<AgentId> = match &f.fault {
                 Fault::Crash { node } | Fault::Restart { node } => vec![*node],
-                Fault::Partition { groups } => groups.iter().flatten().copied().collect(),
-                Fault::Heal | Fault::Loss { .. } => Vec::new(),
+                Fault::Partition { groups } | Fault::OneWayPartition { groups } => {
+                    groups.iter().flatten().copied().collect()
+                }
+                Fault::Heal | Fault::Loss { .. } | Fault::Latency { .. } => Vec::new(),
             };
             if let Some(n) = nodes.iter().find(|n| !ids.contains(n)) {
                 return Err(bad(
