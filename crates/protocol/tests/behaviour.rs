@@ -1,6 +1,6 @@
-//! The thesis's behaviours with the in-test radio: split by avoidance action, merge of
-//! teams flying together, a team whose radio graph is cut, a crash, and flooding within
-//! `d_G` rounds.
+//! The thesis's behaviours over the radio model of `net_emulator`: split by avoidance
+//! action, merge of teams flying together, a team whose radio graph is cut, a crash, and
+//! flooding within `d_G` rounds.
 
 mod common;
 
@@ -8,6 +8,7 @@ use std::collections::BTreeSet;
 
 use common::*;
 use geom::{ConvexPolytope3, Vec3};
+use net_emulator::{Fault, FaultEvent};
 use protocol::*;
 use regions::gdofcr::{AgentView, Obstacle, RegionComputer, RegionParams};
 use regions::goal::AvoidanceAction;
@@ -21,7 +22,7 @@ fn fixed(x: f64, y: f64, z: f64) -> Reference {
 fn world(
     positions: &[(AgentId, [f64; 3], &[AgentId])],
     reference: &Reference,
-    radio: Radio,
+    radio: RadioSetup,
     seed: u64,
     tweak: impl Fn(&mut AgentConfig),
 ) -> World {
@@ -86,7 +87,7 @@ fn frontal_obstacle_splits_square_team_two_and_two_by_avoidance_side() {
 
     let team = [1, 2, 3, 4];
     let pos: Vec<_> = SQUARE.iter().map(|(id, p)| (*id, *p, &team[..])).collect();
-    let mut w = world(&pos, &fixed(14.0, 8.0, 6.0), Radio::ideal(3.0), 1, |_| {});
+    let mut w = world(&pos, &fixed(14.0, 8.0, 6.0), ideal(3.0), 1, |_| {});
     w.obstacles.push(frontal_box());
     w.run_until(5.0, |w| w.check_no_agent_in_two_teams().unwrap());
 
@@ -134,7 +135,7 @@ fn side_by_side_teams_with_common_region_merge_into_one_team_of_four() {
         (3, [2.0, 9.5, 6.0], &b[..]),
         (4, [2.0, 10.5, 6.0], &b[..]),
     ];
-    let mut w = world(&pos, &fixed(14.0, 9.0, 6.0), Radio::ideal(3.0), 2, |_| {});
+    let mut w = world(&pos, &fixed(14.0, 9.0, 6.0), ideal(3.0), 2, |_| {});
     w.run_until(6.0, |w| w.check_no_agent_in_two_teams().unwrap());
     let merged: Vec<_> = w.events(|e| matches!(e, Event::Merged { .. })).collect();
     assert_eq!(merged.len(), 4, "every agent reports the merge: {merged:?}");
@@ -167,13 +168,12 @@ fn team_whose_radio_graph_is_cut_continues_as_two_teams() {
     let pos: Vec<_> = (1..=4)
         .map(|i| (i, [2.0, 2.0 * i as f64, 6.0], &team[..]))
         .collect();
-    let mut radio = Radio::ideal(3.0);
-    radio.partitions.push(Partition {
-        from: 1.5,
-        until: f64::INFINITY,
-        side: BTreeSet::from([1, 2]),
-        one_way: false,
-    });
+    let radio = ideal(3.0).with_faults([FaultEvent {
+        at: 1.5,
+        fault: Fault::Partition {
+            groups: vec![vec![1, 2]],
+        },
+    }]);
     let mut w = world(&pos, &fixed(14.0, 5.0, 6.0), radio, 3, |_| {});
     w.run_until(6.0, |w| w.check_no_agent_in_two_teams().unwrap());
     let teams = w.teams();
@@ -218,8 +218,7 @@ fn crashed_member_leaves_the_views_and_the_rest_continues() {
     let pos: Vec<_> = (1..=3)
         .map(|i| (i, [2.0, 7.0 + i as f64, 6.0], &team[..]))
         .collect();
-    let mut radio = Radio::ideal(3.0);
-    radio.crashes.push((2, 1.3));
+    let radio = ideal(3.0).with_faults([crash(2, 1.3)]);
     let mut w = world(&pos, &fixed(14.0, 9.0, 6.0), radio, 4, |_| {});
     w.run_until(5.0, |w| w.check_no_agent_in_two_teams().unwrap());
     let teams = w.teams();
@@ -239,7 +238,7 @@ fn without_loss_flooding_gives_every_member_the_same_sets_within_d_g_rounds() {
     let pos: Vec<_> = (1..=4)
         .map(|i| (i, [2.0, 2.5 * i as f64, 6.0], &team[..]))
         .collect();
-    let mut w = world(&pos, &fixed(14.0, 6.0, 6.0), Radio::ideal(3.0), 5, |c| {
+    let mut w = world(&pos, &fixed(14.0, 6.0, 6.0), ideal(3.0), 5, |c| {
         c.tuning.extra_rounds = 0;
     });
     w.r_b = 3.0;
@@ -282,7 +281,7 @@ fn without_loss_flooding_gives_every_member_the_same_sets_within_d_g_rounds() {
 fn original_method_never_splits_and_consensus_off_uses_own_obstacles() {
     let team = [1, 2, 3, 4];
     let pos: Vec<_> = SQUARE.iter().map(|(id, p)| (*id, *p, &team[..])).collect();
-    let mut w = world(&pos, &fixed(14.0, 8.0, 6.0), Radio::ideal(3.0), 6, |c| {
+    let mut w = world(&pos, &fixed(14.0, 8.0, 6.0), ideal(3.0), 6, |c| {
         c.method = Method::Original;
         c.obstacle_consensus = false;
     });
@@ -308,10 +307,7 @@ fn same_inputs_give_bit_identical_outputs() {
     let run = || {
         let team = [1, 2, 3, 4];
         let pos: Vec<_> = SQUARE.iter().map(|(id, p)| (*id, *p, &team[..])).collect();
-        let mut radio = Radio::ideal(3.0);
-        radio.loss = 0.2;
-        radio.loss_until = 3.0;
-        radio.jitter = 0.04;
+        let radio = lossy(3.0, 0.2, 0.04).with_faults(calm_from(3.0));
         let mut w = world(&pos, &fixed(14.0, 8.0, 6.0), radio, 7, |_| {});
         w.speed = 1.0;
         w.obstacles.push(frontal_box());
@@ -327,9 +323,7 @@ fn square_team_splits_around_the_box_and_merges_again_behind_it() {
     for loss in [0.0, 0.2] {
         let team = [1, 2, 3, 4];
         let pos: Vec<_> = SQUARE.iter().map(|(id, p)| (*id, *p, &team[..])).collect();
-        let mut radio = Radio::ideal(3.0);
-        radio.loss = loss;
-        radio.loss_until = f64::INFINITY;
+        let radio = lossy(3.0, loss, 0.0);
         let mut w = world(&pos, &fixed(14.0, 8.0, 6.0), radio, 8, |_| {});
         w.obstacles.push(frontal_box());
         w.speed = 1.5;
@@ -387,8 +381,7 @@ fn floods_run_at_the_speed_of_the_radio_and_fall_back_on_deadlines() {
     let pos: Vec<_> = (1..=4)
         .map(|i| (i, [2.0, 2.5 * i as f64, 6.0], &team[..]))
         .collect();
-    let mut radio = Radio::ideal(3.0);
-    radio.crashes.push((4, 3.5));
+    let radio = ideal(3.0).with_faults([crash(4, 3.5)]);
     let mut w = world(&pos, &fixed(14.0, 6.0, 6.0), radio, 7, |c| {
         c.tuning.extra_rounds = 0;
     });
@@ -442,7 +435,7 @@ fn a_member_without_a_region_holds_and_the_others_fly_on() {
     let pos: Vec<_> = (1..=3)
         .map(|i| (i, [2.0, 6.0 + i as f64, 6.0], &team[..]))
         .collect();
-    let mut w = world(&pos, &fixed(12.0, 8.0, 6.0), Radio::ideal(3.0), 8, |_| {});
+    let mut w = world(&pos, &fixed(12.0, 8.0, 6.0), ideal(3.0), 8, |_| {});
     w.speed = 1.0;
     w.obstacles
         .push(cuboid(1, [1.5, 8.5, 5.5], [2.5, 9.5, 6.5]));

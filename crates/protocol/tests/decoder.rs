@@ -19,7 +19,7 @@ fn real_messages() -> Vec<Vec<u8>> {
     let reference = Reference::Fixed {
         position: Vec3::new(14.0, 8.0, 6.0),
     };
-    let mut w = World::new(agents, &reference, Radio::ideal(3.0), 9);
+    let mut w = World::new(agents, &reference, ideal(3.0), 9);
     w.obstacles
         .push(cuboid(1, [5.0, 6.5, 3.0], [7.0, 9.5, 9.0]));
     w.capture = true;

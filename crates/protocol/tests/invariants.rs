@@ -1,5 +1,6 @@
-//! The membership invariants over many seeds and fault patterns: loss up to 30 %,
-//! latency jitter beyond a round (late messages), partitions and crashes by schedule.
+//! The membership invariants over many seeds and fault patterns of the radio model of
+//! `net_emulator`: loss up to 30 %, latency jitter beyond a round (late messages),
+//! partitions both ways and one way, possibly overlapping, and crashes by schedule.
 //!
 //! * no agent in two teams: at every observation tick, no alive agent is in the views
 //!   of two different teams (checked during the faults too);
@@ -33,6 +34,10 @@ struct Tally {
     reconciliations: u64,
     dropped: u64,
     resent: u64,
+    /// Frames the radio lost to loss, to partitions (both ways or one way) and to crashes.
+    lost_random: u64,
+    lost_partition: u64,
+    lost_crashed: u64,
 }
 
 fn scenario(seed: u64) -> (World, String) {
@@ -59,39 +64,37 @@ fn scenario(seed: u64) -> (World, String) {
         }
     }
     let loss = [0.0, 0.1, 0.2, 0.3][rng.random_range(0..4)];
-    let mut radio = Radio {
-        r_c: rng.random_range(3.0..5.0),
-        loss,
-        loss_until: FAULTS_END,
-        latency: 0.005,
-        jitter: rng.random_range(0.0..0.08),
-        partitions: Vec::new(),
-        crashes: Vec::new(),
-    };
+    let r_c = rng.random_range(3.0..5.0);
+    let jitter = rng.random_range(0.0..0.08);
+    let mut cuts = Vec::new();
     for _ in 0..rng.random_range(0..=2) {
         let from = rng.random_range(0.5..4.5);
         let until = rng.random_range(from..FAULTS_END);
         let side: BTreeSet<AgentId> = (1..=n).filter(|_| rng.random_bool(0.5)).collect();
-        radio.partitions.push(Partition {
+        cuts.push(Cut {
             from,
             until,
             side,
             one_way: rng.random_bool(0.3),
         });
     }
+    let mut crashes = Vec::new();
     if rng.random_bool(0.3) {
-        radio
-            .crashes
-            .push((rng.random_range(1..=n), rng.random_range(0.5..FAULTS_END)));
+        crashes.push((rng.random_range(1..=n), rng.random_range(0.5..FAULTS_END)));
     }
     let reference = Reference::Fixed {
         position: Vec3::new(14.0, 7.5, 6.0),
     };
     let obstacle = rng.random_bool(0.5);
     let desc = format!(
-        "seed {seed}: n={n} teams={teams:?} loss={loss} jitter={:.3} r_c={:.2} partitions={:?} crashes={:?} obstacle={obstacle}",
-        radio.jitter, radio.r_c, radio.partitions, radio.crashes
+        "seed {seed}: n={n} teams={teams:?} loss={loss} jitter={jitter:.3} r_c={r_c:.2} cuts={cuts:?} crashes={crashes:?} obstacle={obstacle}"
     );
+    // Loss and jitter end with the faults.
+    let ids: Vec<AgentId> = (1..=n).collect();
+    let radio = lossy(r_c, loss, jitter)
+        .with_faults(cuts_timeline(&cuts, &ids))
+        .with_faults(calm_from(FAULTS_END))
+        .with_faults(crashes.iter().map(|&(a, t)| crash(a, t)));
     let mut w = World::new(agents, &reference, radio, seed);
     if obstacle {
         w.obstacles
@@ -139,6 +142,10 @@ fn run(seed: u64, tally: &mut Tally) {
         tally.dropped += s.dropped.values().sum::<u64>();
         tally.resent += s.items_resent;
     }
+    let radio = &w.radio.counters().total;
+    tally.lost_random += radio.lost_random;
+    tally.lost_partition += radio.lost_partition;
+    tally.lost_crashed += radio.lost_crashed;
 }
 
 #[test]
@@ -154,10 +161,14 @@ fn membership_invariants_hold_under_loss_jitter_partitions_and_crashes() {
         "{tally:?}"
     );
     assert!(tally.resent > 0, "anti-entropy was exercised: {tally:?}");
+    assert!(
+        tally.lost_random > 0 && tally.lost_partition > 0 && tally.lost_crashed > 0,
+        "the radio lost frames to every kind of fault: {tally:?}"
+    );
 }
 
 /// Two teams of two side by side that want to merge (as in `behaviour`).
-fn two_pairs(radio: Radio, seed: u64) -> World {
+fn two_pairs(radio: RadioSetup, seed: u64) -> World {
     let a = [1, 2];
     let b = [3, 4];
     let agents = vec![
@@ -183,11 +194,7 @@ fn merged_into_one(w: &World) -> bool {
 #[test]
 fn merge_handshake_commits_on_both_sides_under_thirty_percent_loss() {
     for seed in 0..40 {
-        let mut radio = Radio::ideal(3.0);
-        radio.loss = 0.3;
-        radio.loss_until = f64::INFINITY;
-        radio.jitter = 0.03;
-        let mut w = two_pairs(radio, seed);
+        let mut w = two_pairs(lossy(3.0, 0.3, 0.03), seed);
         let mut failure = None;
         w.run_until(10.0, |w| {
             if failure.is_none() {
@@ -215,16 +222,18 @@ fn radio_cut_anywhere_in_the_merge_handshake_is_reconciled() {
             (1.2 + 0.005 * i as f64, true),
         ]
     }) {
-        let mut radio = Radio::ideal(3.0);
         // One way: team {1, 2} still hears {3, 4} but is no longer heard.
-        radio.partitions.push(Partition {
+        let cut = Cut {
             from: t_cut,
             until: t_cut + 1.5,
             side: BTreeSet::from([1, 2]),
             one_way,
-        });
+        };
         let heal = t_cut + 1.5;
-        let mut w = two_pairs(radio, 11);
+        let mut w = two_pairs(
+            ideal(3.0).with_faults(cuts_timeline(&[cut], &[1, 2, 3, 4])),
+            11,
+        );
         let mut failure = None;
         w.run_until(12.0, |w| {
             if failure.is_none() {
@@ -234,12 +243,62 @@ fn radio_cut_anywhere_in_the_merge_handshake_is_reconciled() {
                 failure = w.check_views_agree().err();
             }
         });
-        assert_eq!(failure, None, "cut at {t_cut} (one way: {one_way})");
+        assert_eq!(
+            failure, None,
+            "seed 11, cut at {t_cut} (one way: {one_way})"
+        );
         if w.check_merges_both_or_neither().is_err() {
             half += 1;
         }
-        assert!(merged_into_one(&w), "cut at {t_cut}: {:?}", w.teams());
+        assert!(
+            merged_into_one(&w),
+            "seed 11, cut at {t_cut}: {:?}",
+            w.teams()
+        );
         cuts += 1;
     }
     eprintln!("{cuts} cut times, {half} one-sided commits (reconciled)");
+}
+
+/// The timeline of overlapping cuts cuts exactly the links that some active cut cuts.
+#[test]
+fn overlapping_cuts_cut_exactly_the_links_of_the_active_ones() {
+    for seed in 0..50 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let ids: Vec<AgentId> = (1..=6).collect();
+        let cuts: Vec<Cut> = (0..rng.random_range(1..=3))
+            .map(|_| {
+                let from = rng.random_range(0.0..4.0);
+                Cut {
+                    from,
+                    until: rng.random_range(from..5.0),
+                    side: ids
+                        .iter()
+                        .copied()
+                        .filter(|_| rng.random_bool(0.5))
+                        .collect(),
+                    one_way: rng.random_bool(0.5),
+                }
+            })
+            .collect();
+        let radio = ideal(3.0).with_faults(cuts_timeline(&cuts, &ids));
+        let mut r = net_emulator::Radio::new(radio.config, radio.faults, seed).unwrap();
+        for step in 0..60 {
+            let t = 0.1 * f64::from(step);
+            r.advance_faults(t);
+            for &a in &ids {
+                for &b in &ids {
+                    let cut = cuts.iter().any(|c| {
+                        let (sa, sb) = (c.side.contains(&a), c.side.contains(&b));
+                        t >= c.from && t < c.until && sa != sb && (!c.one_way || sa)
+                    });
+                    assert_eq!(
+                        r.can_talk(a, b),
+                        !cut,
+                        "seed {seed}, t={t}: {a} -> {b}, cuts {cuts:?}"
+                    );
+                }
+            }
+        }
+    }
 }

@@ -1,72 +1,156 @@
-//! A tiny deterministic radio world for the protocol tests: agents at given positions
-//! (optionally flying to their targets), a unit-disk radio of range `r_c` with seeded
-//! loss and latency jitter, partitions and crashes by schedule, and sensing of static
-//! boxes within `r_b`. Time advances by a priority queue of deliveries, wake-ups and
-//! observation ticks, so every run is replayable from its seed.
+//! A small deterministic world for the protocol tests: agents at given positions
+//! (optionally flying to their targets) that talk through the production radio model,
+//! [`net_emulator::Radio`] (range, latency, loss, partitions and crashes from its fault
+//! timeline), and sense static boxes within `r_b`. Time advances by the radio's next
+//! delivery and a priority queue of wake-ups and observation ticks, so every run is
+//! replayable from its seed.
 
 #![allow(dead_code)] // each test file uses a part
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::rc::Rc;
 
 use geom::Vec3;
+use net_emulator::{Fault, FaultEvent, Latency, Loss, Radio, RadioConfig};
 use protocol::{
     Agent, AgentConfig, AgentId, Event, Input, Output, Reference, SensedObstacle, Target, TeamId,
 };
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
-/// A period during which the links between `side` and everyone else are cut (only
-/// those from `side` to the others when `one_way`).
+/// The one-way latency of every frame when the radio has no jitter (s).
+pub const LATENCY: f64 = 0.005;
+
+/// The radio of a test world: a configuration of `net_emulator`'s radio and its fault
+/// timeline.
+#[derive(Debug, Clone)]
+pub struct RadioSetup {
+    pub config: RadioConfig,
+    pub faults: Vec<FaultEvent>,
+}
+
+impl RadioSetup {
+    /// The same radio with these faults added to its timeline.
+    pub fn with_faults(mut self, faults: impl IntoIterator<Item = FaultEvent>) -> Self {
+        self.faults.extend(faults);
+        self
+    }
+}
+
+/// The radio of range `r_c` (m) without loss or faults, every frame `LATENCY` on its way.
+pub fn ideal(r_c: f64) -> RadioSetup {
+    RadioSetup {
+        config: RadioConfig {
+            range: r_c,
+            latency: Latency::Fixed { s: LATENCY },
+            loss: Loss::None,
+            ..RadioConfig::default()
+        },
+        faults: Vec::new(),
+    }
+}
+
+/// The radio of range `r_c` that loses each frame with probability `loss` and delays it
+/// by `LATENCY` plus a uniform jitter in `[0, jitter]`.
+pub fn lossy(r_c: f64, loss: f64, jitter: f64) -> RadioSetup {
+    let mut radio = ideal(r_c);
+    if loss > 0.0 {
+        radio.config.loss = Loss::Bernoulli { p: loss };
+    }
+    if jitter > 0.0 {
+        radio.config.latency = Latency::Uniform {
+            lo: LATENCY,
+            hi: LATENCY + jitter,
+        };
+    }
+    radio
+}
+
+/// The faults that end the loss and the jitter of a [`lossy`] radio at `t`: from then on
+/// it is [`ideal`].
+pub fn calm_from(t: f64) -> Vec<FaultEvent> {
+    vec![
+        FaultEvent {
+            at: t,
+            fault: Fault::Loss { p: 0.0 },
+        },
+        FaultEvent {
+            at: t,
+            fault: Fault::Latency {
+                latency: Latency::Fixed { s: LATENCY },
+            },
+        },
+    ]
+}
+
+/// `agent` crashes at `at` for good.
+pub fn crash(agent: AgentId, at: f64) -> FaultEvent {
+    FaultEvent {
+        at,
+        fault: Fault::Crash { node: agent },
+    }
+}
+
+/// A period `[from, until)` during which the links between `side` and everyone else are
+/// cut (only those from `side` to the others when `one_way`).
 #[derive(Debug, Clone, Default)]
-pub struct Partition {
+pub struct Cut {
     pub from: f64,
     pub until: f64,
     pub side: BTreeSet<AgentId>,
     pub one_way: bool,
 }
 
-#[derive(Debug, Clone)]
-pub struct Radio {
-    pub r_c: f64,
-    /// Loss probability while `loss_until` has not passed.
-    pub loss: f64,
-    pub loss_until: f64,
-    pub latency: f64,
-    /// Extra latency, uniform in `[0, jitter)`, while `loss_until` has not passed.
-    pub jitter: f64,
-    pub partitions: Vec<Partition>,
-    /// `(agent, time)`: the agent stops for good.
-    pub crashes: Vec<(AgentId, f64)>,
-}
-
-impl Radio {
-    pub fn ideal(r_c: f64) -> Self {
-        Self {
-            r_c,
-            loss: 0.0,
-            loss_until: 0.0,
-            latency: 0.005,
-            jitter: 0.0,
-            partitions: Vec::new(),
-            crashes: Vec::new(),
+/// The fault timeline of `cuts`, which may overlap, among the agents `ids`. At every start
+/// and end of a cut the radio's partitions are set to the cuts active from then on: a
+/// [`Fault::Partition`] into the groups of agents on the same side of every two-way cut,
+/// and a [`Fault::OneWayPartition`] of the sides of the one-way cuts.
+pub fn cuts_timeline(cuts: &[Cut], ids: &[AgentId]) -> Vec<FaultEvent> {
+    let mut times: Vec<f64> = cuts
+        .iter()
+        .flat_map(|c| [c.from, c.until])
+        .filter(|t| t.is_finite())
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times.dedup();
+    let mut out = Vec::new();
+    for t in times {
+        let active: Vec<&Cut> = cuts.iter().filter(|c| c.from <= t && t < c.until).collect();
+        out.push(FaultEvent {
+            at: t,
+            fault: Fault::Heal,
+        });
+        let two_way: Vec<&Cut> = active.iter().copied().filter(|c| !c.one_way).collect();
+        if !two_way.is_empty() {
+            let mut groups: BTreeMap<Vec<bool>, Vec<AgentId>> = BTreeMap::new();
+            for &a in ids {
+                let sides = two_way.iter().map(|c| c.side.contains(&a)).collect();
+                groups.entry(sides).or_default().push(a);
+            }
+            out.push(FaultEvent {
+                at: t,
+                fault: Fault::Partition {
+                    groups: groups.into_values().collect(),
+                },
+            });
+        }
+        let one_way: Vec<Vec<AgentId>> = active
+            .iter()
+            .filter(|c| c.one_way)
+            .map(|c| c.side.iter().copied().collect())
+            .collect();
+        if !one_way.is_empty() {
+            out.push(FaultEvent {
+                at: t,
+                fault: Fault::OneWayPartition { groups: one_way },
+            });
         }
     }
-
-    /// Whether any fault is still active at `t`.
-    pub fn faults_end(&self) -> f64 {
-        let mut end = self.loss_until;
-        for p in &self.partitions {
-            end = end.max(p.until);
-        }
-        end
-    }
+    out
 }
 
 pub struct Node {
     pub id: AgentId,
     pub agent: Agent,
     pub position: Vec3,
+    /// False from the agent's crash on (the radio's [`Radio::is_crashed`]).
     pub alive: bool,
     pub target: Option<Target>,
     /// The team id last reported by `TeamChanged`.
@@ -82,9 +166,9 @@ pub struct Logged {
     pub event: Event,
 }
 
+/// Local events; at equal times radio deliveries come first, then these in this order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 enum Kind {
-    Deliver,
     Wake,
     Observe,
 }
@@ -92,6 +176,8 @@ enum Kind {
 pub struct World {
     pub nodes: Vec<Node>,
     pub radio: Radio,
+    /// The radio's fault timeline, as given.
+    pub faults: Vec<FaultEvent>,
     pub obstacles: Vec<SensedObstacle>,
     pub r_b: f64,
     pub t: f64,
@@ -104,14 +190,14 @@ pub struct World {
     /// Keep a copy of every message sent.
     pub capture: bool,
     pub captured: Vec<Vec<u8>>,
-    rng: ChaCha8Rng,
     queue: BTreeMap<(u64, Kind, u64), Pending>,
     seq: u64,
     wakes: BTreeSet<(usize, u64)>,
+    /// Scratch: every agent's position, for the radio.
+    positions: Vec<(AgentId, Vec3)>,
 }
 
 enum Pending {
-    Deliver { to: usize, bytes: Rc<Vec<u8>> },
     Wake { node: usize },
     Observe,
 }
@@ -137,12 +223,14 @@ pub fn cuboid(id: u32, lo: [f64; 3], hi: [f64; 3]) -> SensedObstacle {
 }
 
 impl World {
+    /// The agents, their team's reference, and the radio, its randomness seeded by `seed`.
     pub fn new(
         agents: Vec<(AgentConfig, Vec3)>,
         reference: &Reference,
-        radio: Radio,
+        radio: RadioSetup,
         seed: u64,
     ) -> Self {
+        let RadioSetup { config, faults } = radio;
         let nodes = agents
             .into_iter()
             .map(|(config, position)| Node {
@@ -154,9 +242,11 @@ impl World {
                 team: None,
             })
             .collect();
+        let radio = Radio::new(config, faults.clone(), seed).expect("valid radio");
         let mut w = Self {
             nodes,
             radio,
+            faults,
             obstacles: Vec::new(),
             r_b: 6.0,
             t: 0.0,
@@ -167,10 +257,10 @@ impl World {
             delivered: 0,
             capture: false,
             captured: Vec::new(),
-            rng: ChaCha8Rng::seed_from_u64(seed),
             queue: BTreeMap::new(),
             seq: 0,
             wakes: BTreeSet::new(),
+            positions: Vec::new(),
         };
         w.push(0.0, Kind::Observe, Pending::Observe);
         w
@@ -185,6 +275,10 @@ impl World {
         self.nodes.iter().find(|n| n.id == id).expect("known agent")
     }
 
+    fn index_of(&self, id: AgentId) -> Option<usize> {
+        self.nodes.iter().position(|n| n.id == id)
+    }
+
     fn sensed_by(&self, p: &Vec3) -> Vec<SensedObstacle> {
         self.obstacles
             .iter()
@@ -193,15 +287,12 @@ impl World {
             .collect()
     }
 
-    fn linked(&self, a: usize, b: usize, t: f64) -> bool {
-        let (na, nb) = (&self.nodes[a], &self.nodes[b]);
-        if !(na.alive && nb.alive) || (na.position - nb.position).norm() > self.radio.r_c {
-            return false;
+    /// Applies the radio's faults due by `t` and marks the crashed agents.
+    fn apply_faults(&mut self, t: f64) {
+        self.radio.advance_faults(t);
+        for n in &mut self.nodes {
+            n.alive = !self.radio.is_crashed(n.id);
         }
-        !self.radio.partitions.iter().any(|p| {
-            let (sa, sb) = (p.side.contains(&na.id), p.side.contains(&nb.id));
-            t >= p.from && t < p.until && sa != sb && (!p.one_way || sa)
-        })
     }
 
     fn drain(&mut self, i: usize, now: f64) {
@@ -209,30 +300,14 @@ impl World {
             match out {
                 Output::Send { bytes } => {
                     self.sent += 1;
+                    let mut positions = std::mem::take(&mut self.positions);
+                    positions.clear();
+                    positions.extend(self.nodes.iter().map(|n| (n.id, n.position)));
+                    self.radio
+                        .broadcast(now, self.nodes[i].id, &bytes, &positions);
+                    self.positions = positions;
                     if self.capture {
-                        self.captured.push(bytes.clone());
-                    }
-                    let bytes = Rc::new(bytes);
-                    for j in 0..self.nodes.len() {
-                        if j == i || !self.linked(i, j, now) {
-                            continue;
-                        }
-                        let faulty = now < self.radio.loss_until;
-                        if faulty && self.rng.random::<f64>() < self.radio.loss {
-                            continue;
-                        }
-                        let mut lat = self.radio.latency;
-                        if faulty && self.radio.jitter > 0.0 {
-                            lat += self.rng.random::<f64>() * self.radio.jitter;
-                        }
-                        self.push(
-                            now + lat,
-                            Kind::Deliver,
-                            Pending::Deliver {
-                                to: j,
-                                bytes: bytes.clone(),
-                            },
-                        );
+                        self.captured.push(bytes);
                     }
                 }
                 Output::Target(t) => self.nodes[i].target = Some(t),
@@ -260,31 +335,40 @@ impl World {
 
     /// Runs until `until`, calling `check` after every observation tick.
     pub fn run_until(&mut self, until: f64, mut check: impl FnMut(&World)) {
-        while let Some((&key, _)) = self.queue.iter().next() {
+        loop {
+            let local = self.queue.keys().next().copied();
+            let delivery = self.radio.next_delivery_time();
+            let deliver = match (delivery, local) {
+                (Some(d), Some(key)) => d <= until && micros(d) <= key.0,
+                (Some(d), None) => d <= until,
+                (None, _) => false,
+            };
+            if let Some(t) = delivery.filter(|_| deliver) {
+                self.t = t;
+                self.apply_faults(t);
+                // None: the copy was dropped, its receiver being crashed at its arrival.
+                if let Some(d) = self.radio.poll_delivery(t)
+                    && let Some(to) = self.index_of(d.to)
+                    && self.nodes[to].alive
+                {
+                    self.delivered += 1;
+                    self.nodes[to].agent.handle(Input::Message {
+                        now: d.at,
+                        bytes: &d.bytes,
+                    });
+                    self.drain(to, d.at);
+                }
+                continue;
+            }
+            let Some(key) = local else { break };
             let t = key.0 as f64 * 1e-6;
             if t > until {
                 break;
             }
             let p = self.queue.remove(&key).expect("just seen");
             self.t = t;
-            for &(a, tc) in &self.radio.crashes {
-                if t >= tc
-                    && let Some(n) = self.nodes.iter_mut().find(|n| n.id == a)
-                {
-                    n.alive = false;
-                }
-            }
+            self.apply_faults(t);
             match p {
-                Pending::Deliver { to, bytes } => {
-                    if self.nodes[to].alive {
-                        self.delivered += 1;
-                        self.nodes[to].agent.handle(Input::Message {
-                            now: t,
-                            bytes: &bytes,
-                        });
-                        self.drain(to, t);
-                    }
-                }
                 Pending::Wake { node } => {
                     self.wakes.remove(&(node, key.0));
                     if self.nodes[node].alive {
@@ -398,8 +482,11 @@ impl World {
             .next()
     }
 
+    /// Whether the timeline crashed `a` by `t` (the tests never restart an agent).
     fn crashed_by(&self, a: AgentId, t: f64) -> bool {
-        self.radio.crashes.iter().any(|&(c, tc)| c == a && tc <= t)
+        self.faults
+            .iter()
+            .any(|f| f.fault == Fault::Crash { node: a } && f.at <= t)
     }
 
     /// Every merge reported into a team was reported from both of its teams (a team
