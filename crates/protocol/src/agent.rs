@@ -4,10 +4,10 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
-use formation::{FormationSettings, MAX_TEAM_SIZE, TemplateLibrary};
+use formation::{FormationError, FormationSettings, MAX_TEAM_SIZE, TemplateLibrary};
 use geom::{HPolytope, Vec3, Vec4};
 use nalgebra::DMatrix;
-use regions::gdofcr::{AgentView, Obstacle, RegionComputer, RegionParams};
+use regions::gdofcr::{AgentView, Obstacle, RegionComputer, RegionError, RegionParams};
 use regions::goal::preferred_velocity;
 use regions::intersection::relative_intersection_size;
 use regions::mvie::MvieWorkspace;
@@ -15,18 +15,23 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::api::*;
-use crate::clock::{Phases, Schedule, Slot};
+use crate::clock::{Phases, RoundId, Schedule};
 use crate::consensus::{agreed_obstacles, own_obstacles, reports};
 use crate::flood::Store;
 use crate::formation_step::{FormationStep, Found, Member};
 use crate::graph::CommGraph;
-use crate::merge::{self, MergeConditions, OwnTeam, Pending};
+use crate::merge::{self, MergeConditions, OwnTeam, Pending, Stage};
 use crate::partition::IntersectionGraph;
 use crate::team::{Change, Claims, Team};
 use crate::wire::{
     self, Announce, Body, Candidate, DigestEntry, Envelope, Item, Key, MAX_MESSAGE_BYTES,
     MergeOffer, Row, TeamSummary, WireGoalRegion, WireReference, canonical_rows, polytope_of,
     rows_of, to3,
+};
+
+/// The phases of an epoch whose own are not known yet: one round each.
+const SHORTEST_PHASES: Phases = Phases {
+    rounds_per_phase: 1,
 };
 
 /// Protocol parameters beyond the thesis's, with defaults that suit `f_f = 1 Hz` and
@@ -113,10 +118,18 @@ impl AgentConfig {
     }
 }
 
+/// Why [`Agent::new`] refused a configuration; every variant names the key.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ConfigError {
+    /// `key` holds a value it does not accept; `reason` says which and why.
     #[error("{key}: {reason}")]
     Invalid { key: &'static str, reason: String },
+    /// `region`: the region parameters.
+    #[error("region: {0}")]
+    Region(#[source] RegionError),
+    /// `formation`: the formation settings.
+    #[error("formation: {0}")]
+    Formation(#[source] FormationError),
 }
 
 fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
@@ -169,7 +182,7 @@ pub struct Knowledge {
     /// Members whose intersection rows are held.
     pub rows: Vec<AgentId>,
     /// The pending merge: `(from, to, effective epoch, stage)`.
-    pub pending_merge: Option<(TeamId, TeamId, u64, u8)>,
+    pub pending_merge: Option<(TeamId, TeamId, u64, Stage)>,
 }
 
 #[derive(Debug, Clone)]
@@ -184,9 +197,9 @@ struct Observation {
 #[derive(Debug, Clone)]
 struct Heard {
     /// Our global round when it arrived.
-    round: u64,
-    /// The latest slot the neighbour has broadcast in (its envelope's epoch and round).
-    slot: Slot,
+    heard_at: u64,
+    /// The latest round the neighbour has broadcast in (its envelope's epoch and round).
+    latest_round: RoundId,
     team: TeamId,
     known_summaries: Vec<(TeamId, u64)>,
 }
@@ -230,7 +243,8 @@ pub struct Agent {
     own_summary: Option<TeamSummary>,
     pending: Option<Pending>,
     observation: Option<Observation>,
-    cursor: Option<Slot>,
+    /// The next round to run: the first whose start has not been acted on.
+    next_round: Option<RoundId>,
     /// The epoch the agent started in: its rounds keep to their deadlines, since who
     /// the neighbours are is learnt in it.
     first_epoch: u64,
@@ -283,12 +297,9 @@ impl Agent {
                 format!("must be positive, got {}", config.d_p),
             ));
         }
-        config
-            .region
-            .validate()
-            .map_err(|e| invalid("region", e.to_string()))?;
-        let formation = FormationStep::new(config.formation.clone())
-            .map_err(|e| invalid("formation", e.to_string()))?;
+        config.region.validate().map_err(ConfigError::Region)?;
+        let formation =
+            FormationStep::new(config.formation.clone()).map_err(ConfigError::Formation)?;
         let t = &config.tuning;
         if !(t.split_threshold.is_finite() && t.split_threshold >= 0.0) {
             return Err(invalid(
@@ -349,7 +360,7 @@ impl Agent {
             own_summary: None,
             pending: None,
             observation: None,
-            cursor: None,
+            next_round: None,
             first_epoch: 0,
             last_now: 0.0,
             work: None,
@@ -405,7 +416,7 @@ impl Agent {
         let mut out = Knowledge {
             epoch: k,
             diameter: w.diameter,
-            phase_rounds: w.phases.map_or(0, |p| p.d),
+            phase_rounds: w.phases.map_or(0, |p| p.rounds_per_phase),
             pending_merge: self
                 .pending
                 .as_ref()
@@ -481,7 +492,7 @@ impl Agent {
     }
 
     fn global_round_now(&self) -> u64 {
-        self.cursor
+        self.next_round
             .map(|c| self.schedule.global_round(c).saturating_sub(1))
             .unwrap_or(0)
     }
@@ -501,7 +512,7 @@ impl Agent {
 
     // ----- time ------------------------------------------------------------------
 
-    /// Runs every slot whose start has passed (a jump over several runs only the
+    /// Runs every round whose start has passed (a jump over several runs only the
     /// latest: the skipped rounds would only have sent stale messages; their
     /// computations run late through the phase flags).
     fn advance(&mut self, now: Time) {
@@ -512,21 +523,21 @@ impl Agent {
             return;
         }
         self.last_now = self.last_now.max(now);
-        if self.cursor.is_none() {
-            let s = self.schedule.slot_at(now);
+        if self.next_round.is_none() {
+            let s = self.schedule.round_at(now);
             for &m in &self.team.members {
                 self.claims.insert(s.epoch, m, self.team.id);
             }
-            self.cursor = Some(s);
+            self.next_round = Some(s);
             self.first_epoch = s.epoch;
         }
-        while let Some(cursor) = self.cursor {
-            if !self.schedule.reached(cursor, now) {
+        while let Some(next) = self.next_round {
+            if !self.schedule.reached(next, now) {
                 break;
             }
-            let latest = self.schedule.slot_at(now).max(cursor);
-            self.run_slot(latest);
-            self.cursor = Some(self.schedule.next(latest));
+            let latest = self.schedule.round_at(now).max(next);
+            self.run_round(latest);
+            self.next_round = Some(self.schedule.next(latest));
         }
     }
 
@@ -536,26 +547,26 @@ impl Agent {
     /// Round 0 starts with the epoch on the clock, and the rounds after the decision
     /// (claims, merge handshake) keep to theirs.
     fn run_early_rounds(&mut self) {
-        while let (Some(cursor), Some(work)) = (self.cursor, self.work.as_ref()) {
-            let decision = work.phases.unwrap_or(Phases { d: 1 }).decision();
+        while let (Some(next), Some(work)) = (self.next_round, self.work.as_ref()) {
+            let decision = work.phases.unwrap_or(SHORTEST_PHASES).decision();
             // A merge to commit or abort at this decision keeps the handshake's rounds
             // of Alg. 6 on the clock: the offers get the time before the decision
             // that the module doc of `merge` counts on.
             let commits = self
                 .pending
                 .as_ref()
-                .is_some_and(|p| p.effective == cursor.epoch + 1);
-            if cursor.epoch != work.epoch
-                || cursor.epoch == self.first_epoch
-                || cursor.round == 0
-                || cursor.round > decision
+                .is_some_and(|p| p.effective == next.epoch + 1);
+            if next.epoch != work.epoch
+                || next.epoch == self.first_epoch
+                || next.round == 0
+                || next.round > decision
                 || commits
             {
                 return;
             }
-            let before = Slot {
-                epoch: cursor.epoch,
-                round: cursor.round - 1,
+            let before = RoundId {
+                epoch: next.epoch,
+                round: next.round - 1,
             };
             let g = self.global_round_now();
             let timeout = self.neighbour_timeout();
@@ -564,19 +575,19 @@ impl Agent {
             let members = &self.team.members;
             let waiting = self.heard.iter().any(|(a, h)| {
                 members.binary_search(a).is_ok()
-                    && g.saturating_sub(h.round) <= timeout
-                    && h.slot < before
+                    && g.saturating_sub(h.heard_at) <= timeout
+                    && h.latest_round < before
             });
             if waiting {
                 return;
             }
             self.stats.early_rounds += 1;
-            self.run_slot(cursor);
-            self.cursor = Some(self.schedule.next(cursor));
+            self.run_round(next);
+            self.next_round = Some(self.schedule.next(next));
         }
     }
 
-    fn run_slot(&mut self, s: Slot) {
+    fn run_round(&mut self, s: RoundId) {
         let _span = tracing::debug_span!("agent", agent = self.config.id, iter = s.epoch).entered();
         if self.current_epoch() != Some(s.epoch) {
             self.begin_epoch(s.epoch);
@@ -585,7 +596,7 @@ impl Agent {
             .work
             .as_ref()
             .and_then(|w| w.phases)
-            .unwrap_or(Phases { d: 1 });
+            .unwrap_or(SHORTEST_PHASES);
         let (regions_done, rows_done, decided) =
             self.work.as_ref().map_or((true, true, true), |w| {
                 (w.regions_done, w.rows_done, w.decided)
@@ -720,7 +731,9 @@ impl Agent {
         };
         if let Some(w) = &mut self.work {
             w.diameter = diameter;
-            w.phases = Some(Phases { d });
+            w.phases = Some(Phases {
+                rounds_per_phase: d,
+            });
         }
         self.emit_team_if_changed();
     }
@@ -928,7 +941,7 @@ impl Agent {
             let live = |t: TeamId| {
                 heard
                     .values()
-                    .any(|h| h.team == t && g.saturating_sub(h.round) <= timeout)
+                    .any(|h| h.team == t && g.saturating_sub(h.heard_at) <= timeout)
             };
             merge::best_candidate(
                 &own,
@@ -977,7 +990,7 @@ impl Agent {
         // confirmation (stage 3), else abort.
         if let Some(p) = self.pending.take() {
             if p.effective == k + 1 {
-                if p.stage >= merge::PEER_SEEN {
+                if p.stage == Stage::PeerSeen {
                     let mut all = self.team.members.clone();
                     all.extend_from_slice(&p.peer_members);
                     self.next = Some(NextTeam {
@@ -988,7 +1001,7 @@ impl Agent {
                         },
                     });
                 } else {
-                    tracing::debug!(stage = p.stage, "merge aborted");
+                    tracing::debug!(stage = p.stage.number(), "merge aborted");
                     self.stats.merge_aborts += 1;
                 }
             } else {
@@ -1059,7 +1072,7 @@ impl Agent {
                 to: c.team,
                 effective: k + 2,
                 peer_members: c.members.clone(),
-                stage: merge::PROPOSED,
+                stage: Stage::Proposed,
             };
             self.store.offer(Item::Stage {
                 from: p.from,
@@ -1242,16 +1255,19 @@ impl Agent {
             summary,
             offers,
         } = body;
-        let slot = Slot {
+        let sent_in = RoundId {
             epoch,
             round: u32::from(round),
         };
-        let latest = self.heard.get(&sender).map_or(slot, |h| h.slot.max(slot));
+        let latest = self
+            .heard
+            .get(&sender)
+            .map_or(sent_in, |h| h.latest_round.max(sent_in));
         self.heard.insert(
             sender,
             Heard {
-                round: g,
-                slot: latest,
+                heard_at: g,
+                latest_round: latest,
                 team,
                 known_summaries: announce.known_summaries,
             },
@@ -1267,7 +1283,7 @@ impl Agent {
         let same_team = team == self.team.id;
         let their_next = announce.next_team;
         let members = &self.team.members;
-        let digest_round = self.schedule.global_round(Slot {
+        let digest_round = self.schedule.global_round(RoundId {
             epoch,
             round: u32::from(round),
         });
@@ -1338,7 +1354,7 @@ impl Agent {
                 stage,
             } => match &mut self.pending {
                 Some(p) if p.from == *from && p.to == *to && p.effective == *effective => {
-                    p.stage = p.stage.max((*stage).min(merge::PEER_SEEN));
+                    p.stage = p.stage.max(*stage);
                     true
                 }
                 _ => false,
@@ -1361,9 +1377,9 @@ impl Agent {
             return;
         }
         let stage = if offer.peer_seen {
-            merge::PEER_SEEN
+            Stage::PeerSeen
         } else {
-            merge::PEER_OFFERED
+            Stage::PeerOffered
         };
         if stage > p.stage {
             p.stage = stage;
@@ -1378,11 +1394,11 @@ impl Agent {
     }
 
     /// The round's broadcast.
-    fn send_round(&mut self, s: Slot) {
+    fn send_round(&mut self, s: RoundId) {
         let me = self.config.id;
         let g = self.schedule.global_round(s);
         let timeout = self.neighbour_timeout();
-        let fresh = |h: &Heard| g.saturating_sub(h.round) <= timeout;
+        let fresh = |h: &Heard| g.saturating_sub(h.heard_at) <= timeout;
         // Only fresh entries are ever read: forget the rest, so that the map holds the
         // agents heard within the timeout, not every sender id ever seen.
         self.heard.retain(|_, h| fresh(h));
@@ -1439,7 +1455,7 @@ impl Agent {
                 from: p.from,
                 to: p.to,
                 effective: p.effective,
-                peer_seen: p.stage >= merge::PEER_OFFERED,
+                peer_seen: p.stage >= Stage::PeerOffered,
             })
             .into_iter()
             .collect();
@@ -1635,6 +1651,25 @@ mod tests {
             a.store.get(&Key::Claim { epoch: 1, agent: 2 }),
             Some(Item::Claim { team, .. }) if *team == mine
         ));
+    }
+
+    #[test]
+    fn invalid_region_and_formation_settings_keep_their_error_as_the_source() {
+        use std::error::Error as _;
+        let reference = Reference::Fixed {
+            position: Vec3::zeros(),
+        };
+        let mut c = AgentConfig::with_defaults(1, vec![1]);
+        c.region.tau = -1.0;
+        let e = Agent::new(c, reference.clone()).unwrap_err();
+        assert!(matches!(e, ConfigError::Region(_)), "{e:?}");
+        let source = e.source().expect("a source").to_string();
+        assert_eq!(e.to_string(), format!("region: {source}"));
+        let mut c = AgentConfig::with_defaults(1, vec![1]);
+        c.formation.weights.scale = f64::NAN;
+        let e = Agent::new(c, reference).unwrap_err();
+        assert!(matches!(e, ConfigError::Formation(_)), "{e:?}");
+        assert!(e.source().is_some());
     }
 
     #[test]

@@ -19,7 +19,7 @@ fn real_messages() -> Vec<Vec<u8>> {
     let reference = Reference::Fixed {
         position: Vec3::new(14.0, 8.0, 6.0),
     };
-    let mut w = World::new(agents, &reference, Radio::ideal(3.0), 9);
+    let mut w = World::new(agents, &reference, ideal(3.0), 9);
     w.obstacles
         .push(cuboid(1, [5.0, 6.5, 3.0], [7.0, 9.5, 9.0]));
     w.capture = true;
@@ -214,4 +214,46 @@ fn extreme_times_and_epochs_are_harmless() {
         )
         .is_err()
     );
+}
+
+#[test]
+fn a_message_with_an_unknown_merge_stage_is_dropped_as_malformed() {
+    let env = Envelope {
+        version: wire::FORMAT_VERSION,
+        swarm: 0,
+        sender: 1,
+        team: TeamId(7),
+        epoch: 0,
+        round: 0,
+        body: wire::Body {
+            items: vec![wire::Item::Stage {
+                from: TeamId(7),
+                to: TeamId(8),
+                effective: 2,
+                stage: merge::Stage::PeerSeen,
+            }],
+            ..wire::Body::default()
+        },
+    };
+    let bytes = wire::encode(&env).unwrap();
+    // The item's stage, before the absent summary and the empty offers.
+    let at = bytes.len() - 3;
+    assert_eq!(bytes[at], 3);
+    for n in [0u8, 4, 0xff] {
+        let mut b = bytes.clone();
+        b[at] = n;
+        let mut a = fresh_agent();
+        a.handle(Input::Message {
+            now: 0.01,
+            bytes: &b,
+        });
+        let mut reasons = Vec::new();
+        while let Some(o) = a.poll_output() {
+            if let Output::Event(Event::Dropped { reason }) = o {
+                reasons.push(reason);
+            }
+        }
+        assert_eq!(reasons, vec![DropReason::Malformed], "stage {n}");
+        assert_eq!(a.stats().dropped.get("Malformed"), Some(&1), "stage {n}");
+    }
 }
