@@ -9,10 +9,11 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use anyhow::Context;
-use regions::gdofcr::{AgentView, RegionComputer, RegionParams};
+use fixtures::polytopes::{BENCH_FACES, BENCH_SEED, bench_polytope_4d};
+use fixtures::scenes::{BENCH_OBSTACLES, bench_scene};
+use regions::gdofcr::{RegionComputer, RegionParams};
 use regions::intersection::intersection_size;
-use regions::mvie::{MvieWorkspace, bench_polytope_4d, mvie};
-use regions::scenes::{Scene, random_boxes};
+use regions::mvie::{MvieWorkspace, mvie};
 
 /// Median wall time of `f` in microseconds over `reps` timed calls after a warm-up.
 pub fn median_us(reps: usize, mut f: impl FnMut()) -> f64 {
@@ -47,20 +48,10 @@ pub fn run(json: bool) -> anyhow::Result<()> {
     super::print_stdout(&text)
 }
 
-fn view(scene: &Scene) -> AgentView<'_> {
-    AgentView {
-        position: scene.position,
-        reference: scene.reference,
-        preferred_velocity: (scene.reference - scene.position).normalize() * 2.0,
-        obstacles: &scene.obstacles,
-        previous_action: None,
-    }
-}
-
 fn region_benches(out: &mut BTreeMap<String, f64>) -> anyhow::Result<()> {
     let mut ws = MvieWorkspace::default();
-    for faces in [16, 64] {
-        let poly = bench_polytope_4d(faces, 7);
+    for faces in BENCH_FACES {
+        let poly = bench_polytope_4d(faces, BENCH_SEED);
         mvie(&poly, &mut ws, None).context("MVIE bench polytope")?;
         out.insert(
             format!("mvie_4d_{faces}_faces_us"),
@@ -72,9 +63,9 @@ fn region_benches(out: &mut BTreeMap<String, f64>) -> anyhow::Result<()> {
 
     let params = RegionParams::default();
     let mut computer = RegionComputer::new();
-    for n in [1, 10, 50] {
-        let scene = random_boxes(n, params.r_b, 1.0, 11);
-        let view = view(&scene);
+    for n in BENCH_OBSTACLES {
+        let scene = bench_scene(n, params.r_b);
+        let view = scene.view();
         computer
             .gdofcr(&view, &params)
             .with_context(|| format!("GDOFCR bench with {n} obstacles"))?;
@@ -88,11 +79,11 @@ fn region_benches(out: &mut BTreeMap<String, f64>) -> anyhow::Result<()> {
     }
 
     // The size of the intersection of two neighbours' regions (Alg. 5, one entry).
-    let scene = random_boxes(10, params.r_b, 1.0, 11);
-    let a = computer.gdofcr(&view(&scene), &params)?.region.polytope;
+    let scene = bench_scene(10, params.r_b);
+    let a = computer.gdofcr(&scene.view(), &params)?.region.polytope;
     let mut shifted = scene.clone();
     shifted.position.y += 1.5;
-    let b = computer.gdofcr(&view(&shifted), &params)?.region.polytope;
+    let b = computer.gdofcr(&shifted.view(), &params)?.region.polytope;
     let mut scratch = geom::HPolytope::new();
     out.insert(
         "intersection_volume_us".into(),
@@ -105,7 +96,7 @@ fn region_benches(out: &mut BTreeMap<String, f64>) -> anyhow::Result<()> {
 
 fn planner_benches(out: &mut BTreeMap<String, f64>) {
     // One drone's ORCA step among 16 neighbours and three boxes, one of them moving.
-    let scene = planner::bench_scene_16_neighbours();
+    let scene = fixtures::orca::bench_scene_16_neighbours();
     let obstacles = scene.obstacles();
     let mut p = scene.planner();
     out.insert(

@@ -411,7 +411,7 @@ mod tests {
     }
 
     /// The generator of the safety property test's scenes (`random_boxes` in the
-    /// regions crate), rebuilt here: boxes with half-edges 0.2..0.8 within 6 m of a
+    /// fixtures crate), rebuilt here: boxes with half-edges 0.2..0.8 within 6 m of a
     /// point, every third moving at 0.5 m/s. Seeds 67901 and 67835 made the hull of the
     /// pairwise sums fail ("surface is not closed", "input point outside the hull").
     fn scene_boxes(n: usize, seed: u64) -> Vec<(ConvexPolytope3, Vec3)> {

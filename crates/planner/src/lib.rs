@@ -59,7 +59,6 @@
 //! fused multiply-adds may differ in the last bits, which can change the result in
 //! degenerate cases only.
 
-pub mod bench;
 mod error;
 pub mod lp;
 pub mod obstacle;
@@ -68,7 +67,6 @@ mod params;
 mod planner;
 mod preferred;
 
-pub use bench::{BenchScene, bench_scene_16_neighbours};
 pub use error::PlannerError;
 pub use geom::Vec3;
 pub use lp::{LpSolution, LpStatus, Plane, VelocityLp};

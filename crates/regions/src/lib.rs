@@ -18,7 +18,6 @@ pub mod intersection;
 pub mod mvie;
 pub mod problem;
 pub mod reachability;
-pub mod scenes;
 pub mod separation;
 
 pub use goal::{
@@ -26,6 +25,5 @@ pub use goal::{
     preferred_velocity, seed_points,
 };
 pub use mvie::{
-    ChebyshevBall, Mvie, MvieError, MvieOptions, MvieWorkspace, bench_polytope, bench_polytope_4d,
-    chebyshev_centre, mvie, mvie_with,
+    ChebyshevBall, Mvie, MvieError, MvieOptions, MvieWorkspace, chebyshev_centre, mvie, mvie_with,
 };

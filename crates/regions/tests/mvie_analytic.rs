@@ -3,12 +3,10 @@
 //! invariances (translation, redundant faces, warm starts, workspace reuse), and the
 //! typed errors of degenerate input.
 
+use fixtures::polytopes::{bench_polytope, bench_polytope_4d};
 use geom::{Ellipsoid, HPolytope};
 use nalgebra::{SMatrix, SVector, Vector2, Vector3, Vector4};
-use regions::mvie::{
-    MvieError, MvieOptions, MvieWorkspace, bench_polytope, bench_polytope_4d, chebyshev_centre,
-    mvie, mvie_with,
-};
+use regions::mvie::{MvieError, MvieOptions, MvieWorkspace, chebyshev_centre, mvie, mvie_with};
 
 /// A fixed orthogonal matrix: Gram-Schmidt on a well-conditioned integer matrix.
 fn rotation<const D: usize>() -> SMatrix<f64, D, D> {

@@ -6,12 +6,12 @@
 //! region would show first. Membership in an obstacle is the exact test of
 //! `LiftedObstacle::contains4`, independent of the hyperplanes the inflation computed.
 
+use fixtures::scenes::random_boxes;
 use geom::{HPolytope, LiftedObstacle, Vec3, Vec4, dilate};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use regions::gdofcr::{AgentView, Obstacle, RegionComputer, RegionParams};
-use regions::scenes::random_boxes;
 
 /// The chord of `poly` through `x` along `dir`: parameters `(lo, hi)` with `x + s dir`
 /// inside for `s` in between.
@@ -110,7 +110,7 @@ proptest! {
 
 #[test]
 fn frontal_obstacle_region_is_safe_and_goal_directed() {
-    let scene = regions::scenes::frontal_box(0.3);
+    let scene = fixtures::scenes::frontal_box(0.3);
     assert_region_is_safe(&scene.obstacles, scene.position, scene.reference, 1);
 }
 
