@@ -39,9 +39,12 @@ pub use optimal::{
 };
 pub use qp::{DualActiveSetQp, QpStatus};
 pub use settings::{
-    FormationSettings, RobotShape, RotationMode, ScpSettings, Weights, YawSearch, rotation_cost,
-    yaw_quaternion,
+    FormationSettings, RotationMode, ScpSettings, Weights, YawSearch, rotation_cost, yaw_quaternion,
 };
+
+/// The robot's cylinder of [`FormationSettings::robot`]: the geometry crate's type,
+/// named here too so that formation settings can be written without it.
+pub use geom::RobotShape;
 pub use template::{
     PREFERENCE_STEP, Template, TemplateConfig, TemplateLibrary, TemplatesFile, hull_contains,
 };

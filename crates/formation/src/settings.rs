@@ -1,6 +1,7 @@
 //! Settings of the optimal formation state (thesis 4-4 and 5-1-1), with the thesis's
 //! values as defaults.
 
+use geom::RobotShape;
 use nalgebra::{Quaternion, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 
@@ -25,31 +26,6 @@ impl Default for Weights {
             scale: 1.0,
             rotation: 2.0,
         }
-    }
-}
-
-/// The robot's cylinder: radius `r` and half-height `h` (thesis 2-1-1). The defaults
-/// fit a Parrot Bebop 2 (about 0.5 m across with its hull, about 0.2 m tall).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RobotShape {
-    pub radius: f64,
-    pub half_height: f64,
-}
-
-impl Default for RobotShape {
-    fn default() -> Self {
-        Self {
-            radius: 0.25,
-            half_height: 0.1,
-        }
-    }
-}
-
-impl RobotShape {
-    /// `2 max(r, h)`, the lower bound on `s d_0` in (4-18).
-    pub fn clearance(&self) -> f64 {
-        2.0 * self.radius.max(self.half_height)
     }
 }
 
@@ -251,4 +227,25 @@ pub fn yaw_quaternion(yaw: f64) -> UnitQuaternion<f64> {
 pub fn rotation_cost(w_q: f64, q: &UnitQuaternion<f64>, q_pref: &UnitQuaternion<f64>) -> f64 {
     let dot = q.coords.dot(&q_pref.coords).abs().min(1.0);
     w_q * (2.0 - 2.0 * dot)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_robot_table_with_one_dimension_keeps_the_default_of_the_other() {
+        let s: FormationSettings = toml::from_str("[robot]\nradius = 0.3\n").unwrap();
+        assert_eq!(
+            s.robot,
+            RobotShape {
+                radius: 0.3,
+                half_height: 0.1
+            }
+        );
+        let s: FormationSettings = toml::from_str("preferred_scale = 2.0\n").unwrap();
+        assert_eq!(s.robot, RobotShape::default());
+        assert_eq!(s.robot.clearance(), 0.5);
+        assert!(toml::from_str::<FormationSettings>("[robot]\nradius = 0.3\nwidth = 1\n").is_err());
+    }
 }

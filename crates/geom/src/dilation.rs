@@ -6,12 +6,24 @@ use crate::{ConvexPolytope3, GeomError, HPolytope, Vec3, minkowski_sum};
 pub const DEFAULT_POLYGON_SIDES: usize = 8;
 
 /// The robot's volume `A(p)` of thesis 2-1-2: the upright cylinder
-/// `{q : |q_xy - p_xy| <= radius, |q_z - p_z| <= half_height}` around its centre `p`.
+/// `{q : |q_xy - p_xy| <= radius, |q_z - p_z| <= half_height}` around its centre `p`
+/// (thesis 2-1-1). The defaults fit a Parrot Bebop 2 (about 0.5 m across with its hull,
+/// about 0.2 m tall); a settings table that gives only one dimension keeps the default
+/// of the other.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct RobotShape {
     pub radius: f64,
     pub half_height: f64,
+}
+
+impl Default for RobotShape {
+    fn default() -> Self {
+        Self {
+            radius: 0.25,
+            half_height: 0.1,
+        }
+    }
 }
 
 impl RobotShape {
@@ -48,6 +60,11 @@ impl RobotShape {
             radius: alpha_d * self.radius,
             half_height: alpha_d * self.half_height,
         }
+    }
+
+    /// `2 max(r, h)`, the lower bound on `s d_0` in (4-18).
+    pub fn clearance(&self) -> f64 {
+        2.0 * self.radius.max(self.half_height)
     }
 }
 

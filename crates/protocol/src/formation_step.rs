@@ -190,7 +190,7 @@ impl FormationStep {
 mod tests {
     use super::*;
     use crate::wire::canonical_rows;
-    use formation::{RobotShape, TemplateLibrary};
+    use formation::TemplateLibrary;
     use regions::gdofcr::{AgentView, RegionComputer, RegionParams};
 
     /// The start of `configs/scenarios/sixteen-static.toml`: a 4x4 square of spacing
@@ -205,10 +205,7 @@ mod tests {
             ..RegionParams::default()
         };
         let (tau, q_max) = (params.tau, params.q_max);
-        let robot = RobotShape {
-            radius: params.robot.radius,
-            half_height: params.robot.half_height,
-        };
+        let robot = params.robot;
         let reference = Vec3::new(14.0, 8.0, 6.0);
         let positions: Vec<Vec3> = (0..16)
             .map(|n| {

@@ -66,11 +66,7 @@ impl Default for RegionParams {
             tau: 3.0,
             r_b: 6.0,
             q_max: 2.0,
-            // About a Parrot Bebop 2: 0.5 m across, 0.2 m tall.
-            robot: RobotShape {
-                radius: 0.25,
-                half_height: 0.1,
-            },
+            robot: RobotShape::default(),
             alpha_d: 1.2,
             f_int: 1.0,
             alpha_r: 10f64.to_radians(),
