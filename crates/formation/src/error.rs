@@ -1,15 +1,17 @@
 use thiserror::Error;
 
 /// Why a formation computation was refused. Infeasibility of a well-posed problem is
-/// not an error: it is reported as [`crate::Infeasibility`] inside a result.
+/// not an error: it is reported as [`crate::Infeasibility`] inside a result. A variant
+/// that wraps another error returns it from `source()` and leaves it out of its own
+/// message, so that a printer of the chain (anyhow's `{:#}`) shows it once.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum FormationError {
     /// A configuration value is wrong; `path` names the key (`weights.scale`).
     #[error("{path}: {message}")]
     Config { path: String, message: String },
     /// A TOML document did not parse into the expected shape.
-    #[error("templates TOML: {0}")]
-    Toml(String),
+    #[error("templates TOML")]
+    Toml(#[from] TomlError),
     /// A non-finite number reached the solver.
     #[error("{what} is not finite: {value}")]
     NonFinite { what: &'static str, value: f64 },
@@ -41,4 +43,24 @@ pub enum FormationError {
     /// The active-set QP exceeded its iteration bound (numerical cycling).
     #[error("QP solver did not converge within {iterations} iterations")]
     QpNotConverged { iterations: usize },
+}
+
+/// A TOML document that did not parse, shown by toml's message alone: toml's own display
+/// spans several lines and quotes the document, where an error chain wants one line.
+/// [`TomlError::inner`] has the whole error, with the span.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("{}", .0.message())]
+pub struct TomlError(toml::de::Error);
+
+impl TomlError {
+    /// toml's error, with the span of the offending text.
+    pub fn inner(&self) -> &toml::de::Error {
+        &self.0
+    }
+}
+
+impl From<toml::de::Error> for TomlError {
+    fn from(e: toml::de::Error) -> Self {
+        Self(e)
+    }
 }

@@ -33,7 +33,7 @@ mod settings;
 mod template;
 
 pub use assignment::{Assigner, Robot, SlotAssignment};
-pub use error::FormationError;
+pub use error::{FormationError, TomlError};
 pub use optimal::{
     FormationChoice, FormationSolver, FormationState, Infeasibility, TemplateOutcome,
 };

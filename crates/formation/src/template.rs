@@ -6,7 +6,7 @@
 use nalgebra::{Matrix3, SymmetricEigen, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::{FormationError, MAX_TEAM_SIZE};
+use crate::{FormationError, MAX_TEAM_SIZE, TomlError};
 
 /// Cost `c_ft` added per rank of preference to the defaults (first preference 0, second
 /// 1, third 2). One unit equals, at the thesis's weights, shrinking the scale by 1 or
@@ -662,7 +662,7 @@ pub struct TemplatesFile {
 impl TemplatesFile {
     /// Parses a templates TOML document (not yet validated: see [`Self::build`]).
     pub fn from_toml_str(toml: &str) -> Result<Self, FormationError> {
-        toml::from_str(toml).map_err(|e| FormationError::Toml(e.message().to_string()))
+        toml::from_str(toml).map_err(|e| FormationError::Toml(TomlError::from(e)))
     }
 
     /// Validates every entry (names unique per size) and builds the templates.
@@ -769,10 +769,19 @@ mod tests {
             "{e}"
         );
         let unknown = "[[template]]\nname = \"a\"\nslots = [[0,0,0]]\ncolour = 1\n";
-        assert!(matches!(
-            TemplateLibrary::from_toml_str(unknown),
-            Err(FormationError::Toml(_))
-        ));
+        let e = TemplateLibrary::from_toml_str(unknown).unwrap_err();
+        let FormationError::Toml(toml_error) = &e else {
+            panic!("{e:?}");
+        };
+        // The source is toml's error; the chain reads as one line, with toml's message.
+        let source = std::error::Error::source(&e).expect("a source");
+        let message = toml_error.inner().message();
+        assert!(message.contains("colour"), "{message}");
+        assert_eq!(
+            format!("{e}: {source}"),
+            format!("templates TOML: {message}")
+        );
+        assert!(source.source().is_none());
         let nan = "[[template]]\nname = \"a\"\nslots = [[0,0,0],[nan,0,0]]\n";
         let e = TemplateLibrary::from_toml_str(nan).unwrap_err();
         assert!(

@@ -1,3 +1,5 @@
+use std::sync::Arc;
+
 use nalgebra::{Matrix3, Point3};
 
 use crate::{GeomError, HPolytope, MinNormWorkspace, Vec3};
@@ -33,7 +35,8 @@ impl ConvexPolytope3 {
     /// Errors: [`GeomError::Empty`] for no points, [`GeomError::NonFinite`] for NaN or
     /// infinite coordinates, [`GeomError::Flat`] if the points do not span 3 dimensions
     /// (fewer than 4 affinely independent points, or zero volume), and
-    /// [`GeomError::Hull`] if the hull computation returned an inconsistent surface.
+    /// [`GeomError::Hull`] if the hull computation returned an inconsistent surface
+    /// ([`GeomError::HullAlgorithm`] if it returned none).
     pub fn from_vertices(points: &[Vec3]) -> Result<Self, GeomError> {
         const WHAT: &str = "polytope vertices";
         if points.is_empty() {
@@ -174,7 +177,7 @@ impl ConvexPolytope3 {
 fn hull_faces(unique: &[Vec3], coords: &[Point3<f64>], scale: f64) -> Result<Vec<Vec3>, GeomError> {
     let tol = REL_TOL * scale;
     let (hull_coords, triangles) = parry3d_f64::transformation::try_convex_hull(coords)
-        .map_err(|e| GeomError::Hull(e.to_string()))?;
+        .map_err(|e| GeomError::HullAlgorithm(Arc::new(e)))?;
     // parry returns copies of its input points, reordered: recover the originals exactly.
     let hull_points = hull_coords
         .iter()

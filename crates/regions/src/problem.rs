@@ -1,12 +1,12 @@
 //! One agent's region problem as a file describes it (`swarm region --input`), checked
 //! for everything that would make the computation meaningless before it starts.
 
-use geom::{ConvexPolytope3, RobotShape, Vec3};
+use geom::{ConvexPolytope3, GeomError, RobotShape, Vec3};
 use serde::Deserialize;
 use thiserror::Error;
 
 use crate::gdofcr::{AgentView, Obstacle, RegionParams};
-use crate::goal::preferred_velocity;
+use crate::goal::{GoalError, preferred_velocity};
 use crate::inflation::InflationSettings;
 
 /// A convex obstacle by its vertices, with an optional constant velocity (2-1-2).
@@ -95,11 +95,38 @@ impl CheckedProblem {
     }
 }
 
-/// What is wrong with a problem, with the key path of the offending value.
+/// What is wrong with a problem, with the key path of the offending value. A variant
+/// that wraps another error returns it from `source()` and leaves it out of its own
+/// message, so that a printer of the chain (anyhow's `{:#}`) shows it once.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ProblemError {
     #[error("{key}: {reason}")]
     Invalid { key: String, reason: String },
+    /// The robot or an obstacle is not a valid shape.
+    #[error("{key}")]
+    Geometry {
+        key: String,
+        #[source]
+        source: GeomError,
+    },
+    /// No preferred velocity can be derived from the values given.
+    #[error("{key}")]
+    Goal {
+        key: String,
+        #[source]
+        source: GoalError,
+    },
+}
+
+impl ProblemError {
+    /// The key path the error is about.
+    pub fn key(&self) -> &str {
+        match self {
+            ProblemError::Invalid { key, .. }
+            | ProblemError::Geometry { key, .. }
+            | ProblemError::Goal { key, .. } => key,
+        }
+    }
 }
 
 fn invalid(key: impl Into<String>, reason: impl Into<String>) -> ProblemError {
@@ -140,8 +167,13 @@ impl RegionProblem {
         let tau = positive("tau", self.tau)?;
         let r_b = positive("r_b", self.r_b)?;
         let q_max = positive("q_max", self.q_max)?;
-        let robot = RobotShape::new(self.robot.radius, self.robot.half_height)
-            .map_err(|e| invalid("robot", e.to_string()))?;
+        let robot =
+            RobotShape::new(self.robot.radius, self.robot.half_height).map_err(|source| {
+                ProblemError::Geometry {
+                    key: "robot".into(),
+                    source,
+                }
+            })?;
         if !(self.alpha_d.is_finite() && self.alpha_d >= 1.0) {
             return Err(invalid(
                 "alpha_d",
@@ -166,8 +198,12 @@ impl RegionProblem {
             for (j, v) in o.vertices.iter().enumerate() {
                 vertices.push(vec3(&format!("{key}.vertices[{j}]"), *v)?);
             }
-            let shape = ConvexPolytope3::from_vertices(&vertices)
-                .map_err(|e| invalid(format!("{key}.vertices"), e.to_string()))?;
+            let shape = ConvexPolytope3::from_vertices(&vertices).map_err(|source| {
+                ProblemError::Geometry {
+                    key: format!("{key}.vertices"),
+                    source,
+                }
+            })?;
             let velocity = match o.velocity {
                 Some(v) => vec3(&format!("{key}.velocity"), v)?,
                 None => Vec3::zeros(),
@@ -229,8 +265,12 @@ impl RegionProblem {
         params.alpha_d_relaxations.retain(|&a| a < params.alpha_d);
         let preferred_velocity = match self.preferred_velocity {
             Some(v) => vec3("preferred_velocity", v)?,
-            None => preferred_velocity(&position, &reference, q_max, d_p)
-                .map_err(|e| invalid("preferred_velocity", e.to_string()))?,
+            None => preferred_velocity(&position, &reference, q_max, d_p).map_err(|source| {
+                ProblemError::Goal {
+                    key: "preferred_velocity".into(),
+                    source,
+                }
+            })?,
         };
         Ok(CheckedProblem {
             method: self.method,
@@ -241,5 +281,62 @@ impl RegionProblem {
             preferred_velocity,
             params,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The error and its sources, joined as anyhow's `{:#}` joins them.
+    fn chain(e: &dyn std::error::Error) -> String {
+        let mut text = e.to_string();
+        let mut next = e.source();
+        while let Some(s) = next {
+            text = format!("{text}: {s}");
+            next = s.source();
+        }
+        text
+    }
+
+    fn problem(edit: impl FnOnce(&mut serde_json::Value)) -> RegionProblem {
+        let mut v = serde_json::json!({
+            "obstacles": [{"vertices": [[5, 6, 3], [7, 6, 3], [5, 9, 3], [7, 9, 9]]}],
+            "position": [2, 8, 6], "reference": [14, 8, 6],
+            "tau": 3, "r_b": 6, "q_max": 2,
+            "robot": {"radius": 0.25, "half_height": 0.1},
+            "alpha_d": 1.2, "f_int": 1
+        });
+        edit(&mut v);
+        serde_json::from_value(v).expect("a problem")
+    }
+
+    #[test]
+    fn invalid_shapes_keep_the_geometry_error_as_their_source() {
+        assert!(problem(|_| {}).check().is_ok());
+        let e = problem(|v| v["robot"]["radius"] = 0.into())
+            .check()
+            .unwrap_err();
+        assert!(
+            matches!(&e, ProblemError::Geometry { key, source: GeomError::NotPositive { .. } } if key == "robot"),
+            "{e:?}"
+        );
+        assert_eq!(chain(&e), "robot: robot radius must be positive, got 0");
+        let flat = serde_json::json!([[5, 6, 3], [7, 6, 3], [5, 9, 3], [7, 9, 3]]);
+        let e = problem(|v| v["obstacles"][0]["vertices"] = flat)
+            .check()
+            .unwrap_err();
+        assert_eq!(e.key(), "obstacles[0].vertices");
+        assert!(matches!(
+            &e,
+            ProblemError::Geometry {
+                source: GeomError::Flat { .. },
+                ..
+            }
+        ));
+        assert_eq!(
+            chain(&e),
+            "obstacles[0].vertices: polytope vertices is flat: its points span only 2 of 3 dimensions"
+        );
     }
 }
