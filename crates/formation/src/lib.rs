@@ -33,15 +33,18 @@ mod settings;
 mod template;
 
 pub use assignment::{Assigner, Robot, SlotAssignment};
-pub use error::FormationError;
+pub use error::{FormationError, TomlError};
 pub use optimal::{
     FormationChoice, FormationSolver, FormationState, Infeasibility, TemplateOutcome,
 };
 pub use qp::{DualActiveSetQp, QpStatus};
 pub use settings::{
-    FormationSettings, RobotShape, RotationMode, ScpSettings, Weights, YawSearch, rotation_cost,
-    yaw_quaternion,
+    FormationSettings, RotationMode, ScpSettings, Weights, YawSearch, rotation_cost, yaw_quaternion,
 };
+
+/// The robot's cylinder of [`FormationSettings::robot`]: the geometry crate's type,
+/// named here too so that formation settings can be written without it.
+pub use geom::RobotShape;
 pub use template::{
     PREFERENCE_STEP, Template, TemplateConfig, TemplateLibrary, TemplatesFile, hull_contains,
 };
