@@ -13,25 +13,3 @@ pub fn load(name: &str) -> sim::Scenario {
     let text = std::fs::read_to_string(scenario_path(name)).expect("scenario file");
     sim::Scenario::from_toml_str(&text).expect("valid scenario")
 }
-
-/// A minimal valid scenario to mutate in the tests.
-pub const MINIMAL: &str = r#"
-name = "minimal"
-duration = 2.0
-
-[[agents]]
-id = 0
-position = [0.0, 0.0, 1.0]
-
-[[agents]]
-id = 1
-position = [0.0, 1.0, 1.0]
-
-[[agents]]
-id = 2
-position = [0.0, 2.0, 1.0]
-
-[[teams]]
-members = [0, 1, 2]
-reference = { kind = "fixed", position = [3.0, 1.0, 1.0] }
-"#;
