@@ -646,7 +646,7 @@ impl DroneSettings<'_> {
         positive(&format!("{prefix}.method.round_duration"), m.round_duration)?;
         if m.round_duration > 1.0 / m.f_f {
             return Err(bad(
-                &format!("{prefix}.method.round_duration"),
+                format!("{prefix}.method.round_duration"),
                 format!(
                     "{} s is longer than an iteration (1/f_f = {} s)",
                     m.round_duration,
@@ -660,7 +660,7 @@ impl DroneSettings<'_> {
         finite(&format!("{prefix}.method.alpha_r_deg"), m.alpha_r_deg)?;
         if !(0.0..90.0).contains(&m.alpha_r_deg) {
             return Err(bad(
-                &format!("{prefix}.method.alpha_r_deg"),
+                format!("{prefix}.method.alpha_r_deg"),
                 format!("must be in [0, 90), got {}", m.alpha_r_deg),
             ));
         }
@@ -693,7 +693,7 @@ impl DroneSettings<'_> {
             && (f_robot.radius != r.radius || f_robot.half_height != r.half_height)
         {
             return Err(bad(
-                &format!("{prefix}.formation.robot"),
+                format!("{prefix}.formation.robot"),
                 "set the robot's size in [robot]",
             ));
         }
