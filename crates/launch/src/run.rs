@@ -217,6 +217,27 @@ impl<'a> Launcher<'a> {
         self.report(&setup, started, pids, exited_early, driven?)
     }
 
+    /// A peer binary on the run's scenario, variant and Zenoh configuration, with no
+    /// input or output but its log `DIR/logs-<label>/<name>.log`.
+    fn peer_command(
+        &self,
+        binary: &Path,
+        setup: &Setup,
+        name: &str,
+    ) -> Result<Command, LaunchError> {
+        let mut command = Command::new(binary);
+        command
+            .arg("--scenario")
+            .arg(&self.options.scenario)
+            .args(["--variant", &setup.variant.index.to_string()])
+            .arg("--zenoh-config")
+            .arg(&self.options.zenoh_config)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(setup.log(name)?);
+        Ok(command)
+    }
+
     /// Starts the world: listening on the endpoint, recording, holding its clock until
     /// every agent is alive.
     fn start_world(
@@ -225,23 +246,15 @@ impl<'a> Launcher<'a> {
         children: &mut Children,
         pids: &mut BTreeMap<String, u32>,
     ) -> Result<(), LaunchError> {
-        let mut world = Command::new(&self.bins.world);
+        let mut world = self.peer_command(&self.bins.world, setup, "world")?;
         world
-            .arg("--scenario")
-            .arg(&self.options.scenario)
-            .args(["--variant", &setup.variant.index.to_string()])
             .args(["--seed", &self.options.seed.to_string()])
-            .arg("--zenoh-config")
-            .arg(&self.options.zenoh_config)
             .args(["--listen", &setup.endpoint])
             .args(["--time-scale", &self.options.time_scale.to_string()])
             .arg("--record")
             .arg(&setup.record)
             .args(["--wait-agents", &setup.agent_ids.len().to_string()])
-            .args(["--wait-timeout", &STARTUP.as_secs().to_string()])
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(setup.log("world")?);
+            .args(["--wait-timeout", &STARTUP.as_secs().to_string()]);
         if let Some(r) = self.options.pose_rate {
             world.args(["--pose-rate", &r.to_string()]);
         }
@@ -412,18 +425,10 @@ impl<'a> Launcher<'a> {
         children: &mut Children,
         pids: &mut BTreeMap<String, u32>,
     ) -> Result<(), LaunchError> {
-        let mut emulator = Command::new(&self.bins.emulator);
+        let mut emulator = self.peer_command(&self.bins.emulator, setup, "emulator")?;
         emulator
-            .arg("--scenario")
-            .arg(&self.options.scenario)
-            .args(["--variant", &setup.variant.index.to_string()])
             .args(["--seed", &self.options.seed.to_string()])
-            .arg("--zenoh-config")
-            .arg(&self.options.zenoh_config)
-            .args(["--connect", &setup.endpoint])
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(setup.log("emulator")?);
+            .args(["--connect", &setup.endpoint]);
         if let Some(s) = self.options.radio_latency {
             emulator.args(["--radio-latency", &s.to_string()]);
         }
@@ -442,19 +447,11 @@ impl<'a> Launcher<'a> {
         let rust_log = std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into());
         for &id in &setup.agent_ids {
             let name = format!("agent-{id}");
-            let mut agent = Command::new(&self.bins.agent);
+            let mut agent = self.peer_command(&self.bins.agent, setup, &name)?;
             agent
                 .args(["--id", &id.to_string()])
-                .args(["--variant", &setup.variant.index.to_string()])
-                .arg("--scenario")
-                .arg(&self.options.scenario)
-                .arg("--zenoh-config")
-                .arg(&self.options.zenoh_config)
                 .args(["--emulated", "--connect", &setup.endpoint])
-                .env("RUST_LOG", &rust_log)
-                .stdin(Stdio::null())
-                .stdout(Stdio::null())
-                .stderr(setup.log(&name)?);
+                .env("RUST_LOG", &rust_log);
             let pid = children.spawn(&name, &mut agent)?;
             pids.insert(name, pid);
         }

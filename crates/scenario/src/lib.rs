@@ -17,7 +17,7 @@ mod setup;
 pub use agent_file::{AgentFile, ClockSettings};
 pub use error::{ScenarioError, SetupError};
 pub use schema::*;
-pub use setup::{AgentSetup, agent_config, agent_setup};
+pub use setup::{AgentSetup, agent_config, agent_setup, variant_setup};
 
 /// The longest swarm time (s since the swarm's epoch) whose float spacing stays well below
 /// the round schedule's tolerance: about 24 days.

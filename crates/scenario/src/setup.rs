@@ -82,6 +82,16 @@ pub fn agent_setup(
         variant,
         count: variants.len(),
     })?;
+    variant_setup(scenario, v, id)
+}
+
+/// The setup of agent `id` running `variant` of a scenario that was validated already
+/// (a simulation sets up all its drones from one validation).
+pub fn variant_setup(
+    scenario: &Scenario,
+    variant: Variant,
+    id: AgentId,
+) -> Result<AgentSetup, SetupError> {
     if !scenario.agents.iter().any(|a| a.id == id) {
         return Err(SetupError::NoSuchAgent(id));
     }
@@ -93,7 +103,7 @@ pub fn agent_setup(
     Ok(drone_setup(
         &scenario.drone(),
         "scenario",
-        v,
+        variant,
         id,
         team.members.clone(),
         team.reference.clone(),

@@ -201,7 +201,15 @@ struct Simulation<'a> {
     time_to_goal: Option<f64>,
     centroid_history: Vec<(f64, Vec<Vec3>)>,
     probe: Option<&'a mut dyn Probe>,
+    /// Poses, sensed obstacles and their shapes handed over at a planner instant.
+    instant: InstantBuffers,
 }
+
+type InstantBuffers = (
+    Vec<(AgentId, Pose)>,
+    Vec<SensedObstacle>,
+    Vec<geom::ConvexPolytope3>,
+);
 
 impl<'a> Simulation<'a> {
     fn new(scenario: &'a Scenario, variant: Variant, seed: u64) -> Result<Self, SimError> {
@@ -223,7 +231,7 @@ impl<'a> Simulation<'a> {
         for spec in agents {
             // Invariant: validate() checked that every agent is in exactly one team.
             let k = team_of.get(&spec.id).copied().unwrap_or(0);
-            let setup = scenario::agent_setup(scenario, variant.index, spec.id)?;
+            let setup = scenario::variant_setup(scenario, variant, spec.id)?;
             let onboard = onboard_of(setup)?;
             let start = spec.position + variant.start_offset;
             drones.push(Drone {
@@ -278,6 +286,7 @@ impl<'a> Simulation<'a> {
             time_to_goal: None,
             centroid_history: Vec::new(),
             probe: None,
+            instant: InstantBuffers::default(),
         })
     }
 
@@ -329,9 +338,8 @@ impl<'a> Simulation<'a> {
     /// with its initial team's reference; it rejoins by merging.
     fn restart_agent(&mut self, i: usize) -> Result<(), SimError> {
         let id = self.drones[i].id;
-        let mut setup = scenario::agent_setup(self.scenario, self.variant.index, id)?;
+        let mut setup = scenario::variant_setup(self.scenario, self.variant, id)?;
         setup.config.initial_team = vec![id];
-        setup.reference = self.references[self.drones[i].initial_team].clone();
         let onboard = onboard_of(setup)?;
         let s = &mut self.drones[i];
         let stats = s.onboard.agent().stats();
@@ -351,21 +359,18 @@ impl<'a> Simulation<'a> {
     /// that completes the instant, and it observes and plans.
     fn observe_and_plan(&mut self, now: f64) {
         let r_b = self.scenario.method.r_b;
-        let poses: Vec<(AgentId, Pose)> = self
-            .drones
-            .iter()
-            .map(|s| {
-                let st = s.body.state();
-                let pose = Pose {
-                    time: now,
-                    position: st.position,
-                    velocity: st.velocity,
-                };
-                (s.id, pose)
-            })
-            .collect();
-        let mut sensed = Vec::new();
-        let mut shapes = Vec::new();
+        // The buffers of an instant, reused from one to the next.
+        let (mut poses, mut sensed, mut shapes) = std::mem::take(&mut self.instant);
+        poses.clear();
+        poses.extend(self.drones.iter().map(|s| {
+            let st = s.body.state();
+            let pose = Pose {
+                time: now,
+                position: st.position,
+                velocity: st.velocity,
+            };
+            (s.id, pose)
+        }));
         for i in 0..self.drones.len() {
             let indices =
                 self.world
@@ -401,6 +406,7 @@ impl<'a> Simulation<'a> {
             );
             self.handle(i, now, Input::Poses { now, poses: &poses });
         }
+        self.instant = (poses, sensed, shapes);
     }
 
     /// Step 3 of the loop: deliveries and wake-ups due in `[t, t_end)`.

@@ -195,6 +195,7 @@ impl Driver {
         info!(radio = ?self.config.radio, clock = ?self.config.clock, "agent running");
 
         let shell = &mut self.shell;
+        let mut outbox = Vec::new();
         tokio::pin!(shutdown);
         let result = loop {
             let sleep = time_to(&mut clock, shell.poll_timeout());
@@ -226,24 +227,25 @@ impl Driver {
             if let Some(now) = clock.now() {
                 shell.tick_due(now);
             }
-            io.put_all(shell).await;
+            shell.take_outbox(&mut outbox);
+            io.put_all(&mut outbox, shell).await;
             publish_stats(&self.shared, shell);
         };
         if let Err(e) = token.undeclare().await {
             debug!(error = %e, "withdrawing the liveliness token");
         }
-        let stats = publish_stats(&self.shared, shell);
+        publish_stats(&self.shared, shell);
+        let stats = shell.stats().clone();
         info!(?stats, "agent stopped");
         result.map(|()| stats)
     }
 }
 
-fn publish_stats(shared: &Mutex<DriverStats>, shell: &mut Shell) -> DriverStats {
-    let stats = shell.stats().clone();
+fn publish_stats(shared: &Mutex<DriverStats>, shell: &mut Shell) {
+    let stats = shell.stats();
     // A poisoned lock only means a reader panicked; the counters are still valid.
     let mut guard = shared.lock().unwrap_or_else(|e| e.into_inner());
-    guard.clone_from(&stats);
-    stats
+    guard.clone_from(stats);
 }
 
 /// Wall time until the shared-clock time `deadline`, at most 100 ms (then the loop looks
@@ -302,10 +304,9 @@ struct Io {
 }
 
 impl Io {
-    /// Puts everything the shell queued, in order.
-    async fn put_all(&self, shell: &mut Shell) {
-        let outbox: Vec<Publication> = shell.outbox().collect();
-        for publication in outbox {
+    /// Puts everything in `outbox`, in order, and leaves it empty.
+    async fn put_all(&self, outbox: &mut Vec<Publication>, shell: &mut Shell) {
+        for publication in outbox.drain(..) {
             let (publisher, bytes, what) = match publication {
                 Publication::Radio(b) => (&self.radio_out, b, "a radio message"),
                 Publication::Setpoint(b) => (&self.setpoint, b, "the setpoint"),

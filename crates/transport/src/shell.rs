@@ -106,6 +106,11 @@ impl<S: Stopwatch> Shell<S> {
         self.outbox.drain(..)
     }
 
+    /// Moves what to publish to the end of `out` (a buffer the caller reuses).
+    pub fn take_outbox(&mut self, out: &mut Vec<Publication>) {
+        out.append(&mut self.outbox);
+    }
+
     /// Counts a dropped input of the shell's (`channel/reason`).
     pub fn drop_input(&mut self, channel: &str, reason: &str) {
         trace!(channel, reason, "dropped input");
