@@ -1,12 +1,12 @@
 //! The measures of a run over Zenoh, as the embedded simulation computes them (module
 //! doc of `sim::metrics`), from the world's record and the agents' telemetry.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 
 use geom::Vec3;
 use protocol::AgentId;
-use sim::metrics::{DistanceAccumulator, Percentiles, RunMetrics};
-use sim::{Scenario, TeamEvents, Variant};
+use sim::metrics::{AgentTotals, AgentView, RunAccumulator, RunMetrics};
+use sim::{Scenario, Variant};
 use swarm_sim::Record;
 use transport::messages::Telemetry;
 
@@ -58,11 +58,12 @@ fn stale_after(scenario: &Scenario) -> f64 {
     (3.0 / scenario.planner.rate).max(1.0)
 }
 
-/// The measures of a run over Zenoh, as the embedded simulation computes them (module
-/// doc of `sim::metrics`): positions, goal, deadlock, collisions from the world's
-/// `record`; teams, splits, merges, formation broken, compute and message costs from the
-/// agents' `telemetry` (sorted by time), an agent's team at `t` being that of its latest
-/// telemetry if it is recent ([`stale_after`]); the radio's counters from the emulator.
+/// The measures of a run over Zenoh, by the embedded simulation's own accumulator
+/// ([`RunAccumulator`]), replayed from what the run recorded: positions (at the world's
+/// sample rate), goal, deadlock and collisions from the world's `record`; teams, splits,
+/// merges, formation broken, compute and message costs from the agents' `telemetry`
+/// (sorted by time), an agent's view at `t` being its latest telemetry if it is recent
+/// ([`stale_after`]); the radio's counters from the emulator.
 pub fn compute_metrics(
     scenario: &Scenario,
     v: Variant,
@@ -74,18 +75,6 @@ pub fn compute_metrics(
     let mut ids: Vec<AgentId> = scenario.agents.iter().map(|a| a.id).collect();
     ids.sort_unstable();
     let index_of: BTreeMap<AgentId, usize> = ids.iter().enumerate().map(|(i, &a)| (a, i)).collect();
-    let team_members: Vec<Vec<usize>> = scenario
-        .teams
-        .iter()
-        .map(|t| {
-            t.members
-                .iter()
-                .filter_map(|a| index_of.get(a).copied())
-                .collect()
-        })
-        .collect();
-    let references: Vec<&protocol::Reference> =
-        scenario.teams.iter().map(|t| &t.reference).collect();
 
     // Samples grouped by time, positions in id order.
     let mut frames: Vec<(f64, Vec<Vec3>)> = Vec::new();
@@ -107,38 +96,6 @@ pub fn compute_metrics(
             p[i] = Vec3::from(s.position);
         }
     }
-    let goal = &scenario.goal;
-    let at_goal = |k: usize, t: f64, p: &[Vec3]| {
-        sim::team_at_goal(
-            goal,
-            references[k].position_at(t),
-            team_members[k].iter().map(|&i| p[i]),
-        )
-    };
-    let time_to_goal = frames
-        .iter()
-        .find(|(t, p)| (0..team_members.len()).all(|k| at_goal(k, *t, p)))
-        .map(|(t, _)| *t);
-    let history: Vec<(f64, Vec<Vec3>)> = frames
-        .iter()
-        .map(|(t, p)| {
-            (
-                *t,
-                team_members
-                    .iter()
-                    .map(|m| sim::centroid(m.iter().map(|&i| p[i])))
-                    .collect(),
-            )
-        })
-        .collect();
-    let success = time_to_goal.is_some();
-    let end = record.end_time;
-    let deadlock = !success
-        && frames.last().is_some_and(|(t, p)| {
-            sim::deadlocked(goal, *t, &history, team_members.len(), |k| {
-                at_goal(k, *t, p)
-            })
-        });
 
     // Telemetry per agent in time order.
     let mut per_agent: Vec<Vec<&Telemetry>> = vec![Vec::new(); ids.len()];
@@ -148,54 +105,45 @@ pub fn compute_metrics(
         }
     }
     let stale = stale_after(scenario);
-    let view = |i: usize, t: f64| -> Option<&Telemetry> {
-        let list = &per_agent[i];
-        let k = list.partition_point(|x| x.time <= t + 1e-9);
-        let latest = *list.get(k.checked_sub(1)?)?;
-        (t - latest.time <= stale).then_some(latest)
+    let views_at = |t: f64| -> Vec<Option<AgentView>> {
+        per_agent
+            .iter()
+            .map(|list| {
+                let k = list.partition_point(|x| x.time <= t + 1e-9);
+                let latest = *list.get(k.checked_sub(1)?)?;
+                (t - latest.time <= stale).then_some(AgentView {
+                    team: latest.team,
+                    broken: latest.target.is_some() && !latest.in_region,
+                })
+            })
+            .collect()
     };
 
+    let mut measures = RunAccumulator::new(scenario);
+    let end = record.end_time;
     let dt = scenario.simulation.motion_step;
     let steps = (end / dt).round() as u64;
-    let (mut time_split, mut time_broken, mut max_teams) = (0.0, 0.0, 0usize);
+    let mut next_frame = 0;
     for k in 0..=steps {
         let t = k as f64 * dt;
         let step = if k == 0 { 0.0 } else { dt };
-        let views: Vec<&Telemetry> = (0..ids.len()).filter_map(|i| view(i, t)).collect();
-        let distinct: BTreeSet<u64> = views.iter().map(|x| x.team).collect();
-        max_teams = max_teams.max(distinct.len());
-        if distinct.len() > 1 {
-            time_split += step;
+        // The world's sample of this motion step, if it took one.
+        while frames.get(next_frame).is_some_and(|(ft, _)| *ft < t - 1e-9) {
+            next_frame += 1;
         }
-        if views.iter().any(|x| x.target.is_some() && !x.in_region) {
-            time_broken += step;
-        }
+        let frame = frames
+            .get(next_frame)
+            .filter(|(ft, _)| (*ft - t).abs() <= 1e-9)
+            .map(|(_, p)| p.as_slice());
+        measures.step(t, step, frame, &views_at(t), frame.is_some());
     }
-    let mut distances = DistanceAccumulator::default();
-    for (t, p) in &frames {
-        let teams: Vec<Option<u64>> = (0..ids.len())
-            .map(|i| view(i, *t).map(|x| x.team))
-            .collect();
-        for i in 0..ids.len() {
-            for j in i + 1..ids.len() {
-                if let (Some(a), Some(b)) = (teams[i], teams[j])
-                    && a == b
-                {
-                    distances.push((p[i] - p[j]).norm());
-                }
-            }
-        }
-    }
-    let mut events = TeamEvents::default();
     for t in telemetry.iter().filter(|t| t.time <= end + 1e-9) {
         for e in &t.events {
-            events.record(e);
+            measures.event(e);
         }
     }
     // One compute sample per iteration (the driver reports the last complete one),
     // and one decision delay.
-    let mut compute = Vec::new();
-    let mut decision = Vec::new();
     for list in &per_agent {
         let mut seen = 0u64;
         let mut prev: Option<&Telemetry> = None;
@@ -204,58 +152,30 @@ pub fn compute_metrics(
                 seen = 0;
             }
             prev = Some(t);
-            if t.iterations > seen && t.iterations > 1 && t.compute_us > 0.0 {
-                compute.push(t.compute_us);
-            }
-            if t.iterations > seen
-                && let Some(d) = t.decision_delay
-            {
-                decision.push(d * 1e3);
+            if t.iterations > seen {
+                let compute = (t.iterations > 1 && t.compute_us > 0.0).then_some(t.compute_us);
+                measures.iteration(compute, t.decision_delay.map(|d| d * 1e3));
             }
             seen = seen.max(t.iterations);
         }
     }
     let costs = agent_costs(telemetry);
-    let iterations: u64 = costs.values().map(|c| c.iterations).sum();
-    let per_iteration = |x: u64| {
-        if iterations == 0 {
-            0.0
-        } else {
-            x as f64 / iterations as f64
-        }
+    let totals = AgentTotals {
+        iterations: costs.values().map(|c| c.iterations).sum(),
+        messages: costs.values().map(|c| c.messages_sent).sum(),
+        bytes: costs.values().map(|c| c.bytes_sent).sum(),
     };
-    let final_teams = (0..ids.len())
-        .filter_map(|i| view(i, end).map(|x| x.team))
-        .collect::<BTreeSet<_>>()
-        .len();
-    RunMetrics {
-        scenario: scenario.name.clone(),
-        variant: v.index,
-        label: v.label(),
-        method: v.method,
-        obstacle_consensus: v.obstacle_consensus,
-        start_offset: [v.start_offset.x, v.start_offset.y, v.start_offset.z],
+    let last = frames
+        .last()
+        .map_or_else(|| vec![Vec3::zeros(); ids.len()], |(_, p)| p.clone());
+    measures.finish(
+        v,
         seed,
-        duration_s: end,
-        success,
-        time_to_goal_s: time_to_goal,
-        collisions: record.collisions,
-        inter_agent_distance_m: distances.stats(),
-        time_split_s: time_split,
-        max_teams,
-        time_broken_s: time_broken,
-        splits: events.splits(),
-        merges: events.merges(),
-        separations: events.separations(),
-        deadlock,
-        compute_us_per_agent_iteration: Percentiles::of(&compute),
-        decision_delay_ms: Percentiles::of(&decision),
-        messages_per_agent_iteration: per_iteration(costs.values().map(|c| c.messages_sent).sum()),
-        bytes_per_agent_iteration: per_iteration(costs.values().map(|c| c.bytes_sent).sum()),
-        agent_iterations: iterations,
-        final_teams,
+        end,
+        &last,
+        &views_at(end),
+        record.collisions,
+        totals,
         radio,
-        compute_samples_us: compute,
-        decision_samples_ms: decision,
-    }
+    )
 }

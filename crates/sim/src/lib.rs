@@ -21,10 +21,12 @@ mod simulation;
 pub mod trace;
 
 pub use error::SimError;
-pub use metrics::{MetricsReport, RunMetrics, Summary};
+pub use metrics::{
+    AgentTotals, AgentView, MetricsReport, RunAccumulator, RunMetrics, Summary, TeamEvents,
+    centroid, deadlocked, team_at_goal,
+};
 pub use protocol::Method;
 pub use scenario::{Scenario, ScenarioError, Variant};
 pub use simulation::{
-    LoggedEvent, Probe, RunResult, TeamEvents, centroid, deadlocked, run_scenario,
-    run_scenario_probed, run_variants, team_at_goal,
+    LoggedEvent, Probe, RunResult, run_scenario, run_scenario_probed, run_variants,
 };

@@ -17,8 +17,13 @@
 //! - separations: teams that went on without some members (crash, radio partition),
 //!   beside the splits by the intersection graph.
 
-use protocol::Method;
+use std::collections::BTreeSet;
+
+use geom::Vec3;
+use protocol::{AgentId, Event, Method, TeamId};
+use scenario::{Scenario, Variant};
 use serde::Serialize;
+use tracing::debug;
 pub use world::{Collisions, Percentiles};
 
 /// Statistics of a set of distances; all `None` without samples.
@@ -308,4 +313,311 @@ mod tests {
         assert_eq!(p.p99, Some(99.0));
         assert_eq!(Percentiles::of(&[]).median, None);
     }
+}
+
+/// One agent's view at a motion step, as the measures need it: its team, and whether its
+/// latest target says the team's formation is broken (`Target::in_region` false).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AgentView {
+    pub team: u64,
+    pub broken: bool,
+}
+
+/// The counters of a run's agents over all their incarnations.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct AgentTotals {
+    pub iterations: u64,
+    pub messages: u64,
+    pub bytes: u64,
+}
+
+/// The one place that computes a run's measures (module doc), fed step by step with the
+/// live state of the embedded simulation or with what a distributed run recorded (the
+/// world's samples and the agents' telemetry, `launch`).
+///
+/// Drones are indexed in id order; `positions[i]` and `views[i]` are drone `i`'s (`None`:
+/// the agent is down, or its view is not known).
+#[derive(Debug, Clone)]
+pub struct RunAccumulator<'a> {
+    scenario: &'a Scenario,
+    /// Per initial team, the indices of its drones.
+    team_members: Vec<Vec<usize>>,
+    distances: DistanceAccumulator,
+    time_split: f64,
+    time_broken: f64,
+    max_teams: usize,
+    team_events: TeamEvents,
+    time_to_goal: Option<f64>,
+    /// Samples of every initial team's centroid (time, centroids).
+    centroid_history: Vec<(f64, Vec<Vec3>)>,
+    compute_us: Vec<f64>,
+    decision_ms: Vec<f64>,
+    teams: BTreeSet<u64>,
+}
+
+impl<'a> RunAccumulator<'a> {
+    pub fn new(scenario: &'a Scenario) -> Self {
+        let mut ids: Vec<AgentId> = scenario.agents.iter().map(|a| a.id).collect();
+        ids.sort_unstable();
+        let team_members = scenario
+            .teams
+            .iter()
+            .map(|t| {
+                // In id order, as the drones are: sums over a team keep one order.
+                let mut members: Vec<usize> = t
+                    .members
+                    .iter()
+                    .filter_map(|a| ids.binary_search(a).ok())
+                    .collect();
+                members.sort_unstable();
+                members
+            })
+            .collect();
+        Self {
+            scenario,
+            team_members,
+            distances: DistanceAccumulator::default(),
+            time_split: 0.0,
+            time_broken: 0.0,
+            max_teams: 0,
+            team_events: TeamEvents::default(),
+            time_to_goal: None,
+            centroid_history: Vec::new(),
+            compute_us: Vec::new(),
+            decision_ms: Vec::new(),
+            teams: BTreeSet::new(),
+        }
+    }
+
+    /// The state at time `t`, `dt` after the previous step (0 at the start): teams,
+    /// time split and broken every step; the goal wherever `positions` are known; at a
+    /// sample also the within-team distances and the teams' centroids.
+    pub fn step(
+        &mut self,
+        t: f64,
+        dt: f64,
+        positions: Option<&[Vec3]>,
+        views: &[Option<AgentView>],
+        sample: bool,
+    ) {
+        self.teams.clear();
+        self.teams.extend(views.iter().flatten().map(|v| v.team));
+        self.max_teams = self.max_teams.max(self.teams.len());
+        if self.teams.len() > 1 {
+            self.time_split += dt;
+        }
+        if views.iter().flatten().any(|v| v.broken) {
+            self.time_broken += dt;
+        }
+        let Some(p) = positions else { return };
+        if self.time_to_goal.is_none() && self.all_at_goal(t, p) {
+            self.time_to_goal = Some(t);
+            debug!(t, "goal reached");
+        }
+        if sample {
+            for i in 0..p.len() {
+                for j in i + 1..p.len() {
+                    if let (Some(a), Some(b)) = (views[i], views[j])
+                        && a.team == b.team
+                    {
+                        self.distances.push((p[i] - p[j]).norm());
+                    }
+                }
+            }
+            self.sample_centroids(t, p);
+        }
+    }
+
+    /// An agent's event; true if it is a split or merge not seen before.
+    pub fn event(&mut self, event: &Event) -> bool {
+        self.team_events.record(event)
+    }
+
+    /// An agent's finished iteration: its compute time (µs) and decision delay (ms).
+    pub fn iteration(&mut self, compute_us: Option<f64>, decision_ms: Option<f64>) {
+        self.compute_us.extend(compute_us);
+        self.decision_ms.extend(decision_ms);
+    }
+
+    fn all_at_goal(&self, t: f64, p: &[Vec3]) -> bool {
+        (0..self.team_members.len()).all(|k| self.team_at_goal(k, t, p))
+    }
+
+    fn team_at_goal(&self, k: usize, t: f64, p: &[Vec3]) -> bool {
+        team_at_goal(
+            &self.scenario.goal,
+            self.scenario.teams[k].reference.position_at(t),
+            self.team_members[k].iter().map(|&i| p[i]),
+        )
+    }
+
+    fn sample_centroids(&mut self, t: f64, p: &[Vec3]) {
+        let centroids = self
+            .team_members
+            .iter()
+            .map(|m| centroid(m.iter().map(|&i| p[i])))
+            .collect();
+        self.centroid_history.push((t, centroids));
+    }
+
+    /// The measures of the run that ended at `end` with the drones at `positions` and
+    /// the agents' `views`.
+    #[allow(clippy::too_many_arguments)] // the run's identity and its last state
+    pub fn finish(
+        mut self,
+        variant: Variant,
+        seed: u64,
+        end: f64,
+        positions: &[Vec3],
+        views: &[Option<AgentView>],
+        collisions: Collisions,
+        totals: AgentTotals,
+        radio: net_emulator::Counters,
+    ) -> RunMetrics {
+        if self
+            .centroid_history
+            .last()
+            .is_none_or(|(t, _)| (*t - end).abs() > 1e-9)
+        {
+            self.sample_centroids(end, positions);
+        }
+        let success = self.time_to_goal.is_some();
+        let deadlock = !success
+            && deadlocked(
+                &self.scenario.goal,
+                end,
+                &self.centroid_history,
+                self.team_members.len(),
+                |k| self.team_at_goal(k, end, positions),
+            );
+        let per_iteration = |x: u64| {
+            if totals.iterations == 0 {
+                0.0
+            } else {
+                x as f64 / totals.iterations as f64
+            }
+        };
+        let final_teams = views
+            .iter()
+            .flatten()
+            .map(|v| v.team)
+            .collect::<BTreeSet<_>>()
+            .len();
+        let v = variant;
+        RunMetrics {
+            scenario: self.scenario.name.clone(),
+            variant: v.index,
+            label: v.label(),
+            method: v.method,
+            obstacle_consensus: v.obstacle_consensus,
+            start_offset: [v.start_offset.x, v.start_offset.y, v.start_offset.z],
+            seed,
+            duration_s: end,
+            success,
+            time_to_goal_s: self.time_to_goal,
+            collisions,
+            inter_agent_distance_m: self.distances.stats(),
+            time_split_s: self.time_split,
+            max_teams: self.max_teams,
+            time_broken_s: self.time_broken,
+            splits: self.team_events.splits(),
+            merges: self.team_events.merges(),
+            separations: self.team_events.separations(),
+            deadlock,
+            compute_us_per_agent_iteration: Percentiles::of(&self.compute_us),
+            decision_delay_ms: Percentiles::of(&self.decision_ms),
+            messages_per_agent_iteration: per_iteration(totals.messages),
+            bytes_per_agent_iteration: per_iteration(totals.bytes),
+            agent_iterations: totals.iterations,
+            final_teams,
+            radio,
+            compute_samples_us: self.compute_us,
+            decision_samples_ms: self.decision_ms,
+        }
+    }
+}
+
+/// Distinct splits and merges of a run from the events every agent reports: a split
+/// reported by several members counts once, and so does a merge, which each side reports
+/// with its own team first.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct TeamEvents {
+    splits: BTreeSet<(TeamId, [TeamId; 2])>,
+    merges: BTreeSet<([TeamId; 2], TeamId)>,
+    /// The teams that separated (each side reports it, from the same team).
+    separated: BTreeSet<TeamId>,
+}
+
+impl TeamEvents {
+    /// Records `event`; true if it is a split or merge not seen before.
+    pub fn record(&mut self, event: &Event) -> bool {
+        match event {
+            Event::Split { from, into } => self.splits.insert((*from, *into)),
+            Event::Merged { from, into } => {
+                let mut f = *from;
+                f.sort_unstable();
+                self.merges.insert((f, *into))
+            }
+            Event::Separated { from, .. } => self.separated.insert(*from),
+            _ => false,
+        }
+    }
+
+    pub fn splits(&self) -> u64 {
+        self.splits.len() as u64
+    }
+
+    pub fn merges(&self) -> u64 {
+        self.merges.len() as u64
+    }
+
+    pub fn separations(&self) -> u64 {
+        self.separated.len() as u64
+    }
+}
+
+/// Whether a team whose members are at `positions` is at its reference position `r`
+/// (see [`scenario::GoalCriteria`]): its centroid within `centroid_tolerance`,
+/// every member within `agent_tolerance`.
+pub fn team_at_goal(
+    goal: &scenario::GoalCriteria,
+    r: Vec3,
+    positions: impl Iterator<Item = Vec3> + Clone,
+) -> bool {
+    let c = centroid(positions.clone());
+    (c - r).norm() <= goal.centroid_tolerance
+        && positions
+            .into_iter()
+            .all(|p| (p - r).norm() <= goal.agent_tolerance)
+}
+
+/// Deadlock at `end` (see [`scenario::GoalCriteria`]): some of the `teams`
+/// initial teams is not at its goal (`at_goal(k)`) and its centroid moved less than
+/// `deadlock_distance` over the samples of `history` (time, centroid per team) within the
+/// last `deadlock_window`.
+pub fn deadlocked(
+    goal: &scenario::GoalCriteria,
+    end: f64,
+    history: &[(f64, Vec<Vec3>)],
+    teams: usize,
+    at_goal: impl Fn(usize) -> bool,
+) -> bool {
+    let from = end - goal.deadlock_window;
+    let window: Vec<&(f64, Vec<Vec3>)> =
+        history.iter().filter(|(t, _)| *t >= from - 1e-9).collect();
+    let Some(first) = window.first() else {
+        return false;
+    };
+    (0..teams).any(|k| {
+        !at_goal(k)
+            && window
+                .iter()
+                .all(|(_, c)| (c[k] - first.1[k]).norm() < goal.deadlock_distance)
+    })
+}
+
+/// The mean of `points` (the origin without points).
+pub fn centroid(points: impl Iterator<Item = Vec3>) -> Vec3 {
+    let (n, sum) = points.fold((0usize, Vec3::zeros()), |(n, s), p| (n + 1, s + p));
+    if n == 0 { sum } else { sum / n as f64 }
 }

@@ -26,19 +26,19 @@
 //! the measured compute time (wall clock around `Agent::handle`).
 
 use std::cmp::{Ordering, Reverse};
-use std::collections::{BTreeMap, BTreeSet, BinaryHeap};
+use std::collections::{BTreeMap, BinaryHeap};
 
 use geom::{MinNormWorkspace, SensedObstacle, Vec3};
 use net_emulator::{NodeId, Radio};
 use onboard::{Input, Onboard, OnboardConfig, Output, Pose};
-use protocol::{Agent, AgentId, Event, Reference, TeamId, Time};
+use protocol::{Agent, AgentId, Event, Time};
 use scenario::{AgentSetup, Scenario, Variant};
 use serde::Serialize;
 use tracing::{debug, info_span};
 use world::{CollisionCounter, Contact, DroneModel, PointMass, World};
 
 use crate::SimError;
-use crate::metrics::{DistanceAccumulator, Percentiles, RunMetrics};
+use crate::metrics::{AgentTotals, AgentView, RunAccumulator, RunMetrics};
 use crate::trace::TraceRow;
 
 /// An agent event with when and where it happened.
@@ -159,8 +159,6 @@ impl Ord for Wake {
 /// One drone: its onboard software and its body.
 struct Drone {
     id: AgentId,
-    /// Index of the scenario team it starts in.
-    initial_team: usize,
     onboard: Onboard,
     body: Box<dyn DroneModel>,
     command: Vec3,
@@ -183,8 +181,6 @@ struct Simulation<'a> {
     radio: Radio,
     drones: Vec<Drone>,
     index_of: BTreeMap<AgentId, usize>,
-    references: Vec<Reference>,
-    team_members: Vec<Vec<usize>>,
     wakes: BinaryHeap<Reverse<Wake>>,
     wake_seq: u64,
     positions: Vec<(NodeId, Vec3)>,
@@ -193,13 +189,7 @@ struct Simulation<'a> {
     min_norm: MinNormWorkspace<3>,
     // Measures.
     collisions: CollisionCounter,
-    distances: DistanceAccumulator,
-    time_split: f64,
-    time_broken: f64,
-    max_teams: usize,
-    team_events: TeamEvents,
-    time_to_goal: Option<f64>,
-    centroid_history: Vec<(f64, Vec<Vec3>)>,
+    measures: RunAccumulator<'a>,
     probe: Option<&'a mut dyn Probe>,
     /// Poses, sensed obstacles and their shapes handed over at a planner instant.
     instant: InstantBuffers,
@@ -221,22 +211,13 @@ impl<'a> Simulation<'a> {
 
         let mut agents: Vec<_> = scenario.agents.iter().collect();
         agents.sort_by_key(|a| a.id);
-        let team_of: BTreeMap<AgentId, usize> = scenario
-            .teams
-            .iter()
-            .enumerate()
-            .flat_map(|(k, t)| t.members.iter().map(move |id| (*id, k)))
-            .collect();
         let mut drones = Vec::with_capacity(agents.len());
         for spec in agents {
-            // Invariant: validate() checked that every agent is in exactly one team.
-            let k = team_of.get(&spec.id).copied().unwrap_or(0);
             let setup = scenario::variant_setup(scenario, variant, spec.id)?;
             let onboard = onboard_of(setup)?;
             let start = spec.position + variant.start_offset;
             drones.push(Drone {
                 id: spec.id,
-                initial_team: k,
                 onboard,
                 body: Box::new(PointMass::new(
                     start,
@@ -253,16 +234,11 @@ impl<'a> Simulation<'a> {
             });
         }
         let index_of = drones.iter().enumerate().map(|(i, s)| (s.id, i)).collect();
-        let mut team_members = vec![Vec::new(); scenario.teams.len()];
-        for (i, s) in drones.iter().enumerate() {
-            team_members[s.initial_team].push(i);
-        }
         let positions = drones
             .iter()
             .map(|s| (s.id, s.body.state().position))
             .collect();
         Ok(Self {
-            references: scenario.teams.iter().map(|t| t.reference.clone()).collect(),
             scenario,
             variant,
             seed,
@@ -270,7 +246,6 @@ impl<'a> Simulation<'a> {
             radio,
             drones,
             index_of,
-            team_members,
             wakes: BinaryHeap::new(),
             wake_seq: 0,
             positions,
@@ -278,13 +253,7 @@ impl<'a> Simulation<'a> {
             trace: Vec::new(),
             min_norm: MinNormWorkspace::default(),
             collisions: CollisionCounter::default(),
-            distances: DistanceAccumulator::default(),
-            time_split: 0.0,
-            time_broken: 0.0,
-            max_teams: 0,
-            team_events: TeamEvents::default(),
-            time_to_goal: None,
-            centroid_history: Vec::new(),
+            measures: RunAccumulator::new(scenario),
             probe: None,
             instant: InstantBuffers::default(),
         })
@@ -474,7 +443,7 @@ impl<'a> Simulation<'a> {
                     }));
                 }
                 Output::Event(event) => {
-                    if self.team_events.record(&event) {
+                    if self.measures.event(&event) {
                         debug!(agent = id, t = now, ?event, "team event");
                     }
                     self.events.push(LoggedEvent {
@@ -521,48 +490,10 @@ impl<'a> Simulation<'a> {
             },
         );
 
-        // Teams (by the live agents' own views) and the formation-broken measure.
-        let teams: Vec<Option<TeamId>> = self
-            .drones
-            .iter()
-            .map(|s| (!s.crashed).then(|| s.onboard.team().0))
-            .collect();
-        let distinct: BTreeSet<TeamId> = teams.iter().flatten().copied().collect();
-        self.max_teams = self.max_teams.max(distinct.len());
-        if distinct.len() > 1 {
-            self.time_split += dt;
-        }
-        let broken = self
-            .drones
-            .iter()
-            .any(|s| !s.crashed && s.onboard.target().is_some_and(|t| !t.in_region));
-        if broken {
-            self.time_broken += dt;
-        }
-
-        // Goal.
-        if self.time_to_goal.is_none() && self.goal_reached(t, &states) {
-            self.time_to_goal = Some(t);
-            debug!(t, "goal reached");
-        }
-
+        let positions: Vec<Vec3> = states.iter().map(|st| st.position).collect();
+        let views = self.views();
+        self.measures.step(t, dt, Some(&positions), &views, sample);
         if sample {
-            for i in 0..states.len() {
-                for j in i + 1..states.len() {
-                    if let (Some(a), Some(b)) = (teams[i], teams[j])
-                        && a == b
-                    {
-                        self.distances
-                            .push((states[i].position - states[j].position).norm());
-                    }
-                }
-            }
-            let centroids = self
-                .team_members
-                .iter()
-                .map(|m| centroid(m.iter().map(|&i| states[i].position)))
-                .collect();
-            self.centroid_history.push((t, centroids));
             for (s, st) in self.drones.iter().zip(&states) {
                 self.trace.push(TraceRow {
                     time: t,
@@ -578,105 +509,54 @@ impl<'a> Simulation<'a> {
         }
     }
 
-    /// Whether every initial team is at its reference at `t` (see `GoalCriteria`).
-    fn goal_reached(&self, t: f64, states: &[world::DroneState]) -> bool {
-        (0..self.team_members.len()).all(|k| self.team_at_goal(k, t, states))
-    }
-
-    fn team_at_goal(&self, k: usize, t: f64, states: &[world::DroneState]) -> bool {
-        let r = self.references[k].position_at(t);
-        team_at_goal(
-            &self.scenario.goal,
-            r,
-            self.team_members[k].iter().map(|&i| states[i].position),
-        )
-    }
-
-    fn deadlocked(&self, end: f64, states: &[world::DroneState]) -> bool {
-        deadlocked(
-            &self.scenario.goal,
-            end,
-            &self.centroid_history,
-            self.team_members.len(),
-            |k| self.team_at_goal(k, end, states),
-        )
+    /// Every live agent's own view of its team (a crashed one has none).
+    fn views(&self) -> Vec<Option<AgentView>> {
+        self.drones
+            .iter()
+            .map(|s| {
+                (!s.crashed).then(|| AgentView {
+                    team: s.onboard.team().0.0,
+                    broken: s.onboard.target().is_some_and(|t| !t.in_region),
+                })
+            })
+            .collect()
     }
 
     fn finish(mut self, end: f64) -> RunResult {
-        let states: Vec<_> = self.drones.iter().map(|s| s.body.state()).collect();
-        if self
-            .centroid_history
-            .last()
-            .is_none_or(|(t, _)| (*t - end).abs() > 1e-9)
-        {
-            let centroids = self
-                .team_members
-                .iter()
-                .map(|m| centroid(m.iter().map(|&i| states[i].position)))
-                .collect();
-            self.centroid_history.push((end, centroids));
-        }
-        let success = self.time_to_goal.is_some();
-        let deadlock = !success && self.deadlocked(end, &states);
-        let mut compute = Vec::new();
-        let mut decision = Vec::new();
-        let (mut iterations, mut messages, mut bytes) = (0u64, 0u64, 0u64);
+        let positions: Vec<Vec3> = self
+            .drones
+            .iter()
+            .map(|s| s.body.state().position)
+            .collect();
+        let views = self.views();
+        let mut totals = AgentTotals::default();
         for s in &mut self.drones {
-            decision.extend_from_slice(&s.decision_ms);
+            // Per drone, in id order: the samples keep the order of earlier reports.
+            for &d in &s.decision_ms {
+                self.measures.iteration(None, Some(d));
+            }
             if let Some(us) = s.onboard.running_iteration_us() {
                 s.compute_us.push(us);
             }
-            compute.extend_from_slice(&s.compute_us);
-            let st = s.onboard.agent().stats();
-            iterations += s.retired_iterations + st.iterations;
-            messages += s.retired_messages + st.messages_sent;
-            bytes += s.retired_bytes + st.bytes_sent;
-        }
-        let per_iteration = |x: u64| {
-            if iterations == 0 {
-                0.0
-            } else {
-                x as f64 / iterations as f64
+            for &c in &s.compute_us {
+                self.measures.iteration(Some(c), None);
             }
-        };
-        let final_teams = self
-            .drones
-            .iter()
-            .filter(|s| !s.crashed)
-            .map(|s| s.onboard.team().0)
-            .collect::<BTreeSet<_>>()
-            .len();
+            let st = s.onboard.agent().stats();
+            totals.iterations += s.retired_iterations + st.iterations;
+            totals.messages += s.retired_messages + st.messages_sent;
+            totals.bytes += s.retired_bytes + st.bytes_sent;
+        }
         let v = self.variant;
-        let metrics = RunMetrics {
-            scenario: self.scenario.name.clone(),
-            variant: v.index,
-            label: v.label(),
-            method: v.method,
-            obstacle_consensus: v.obstacle_consensus,
-            start_offset: [v.start_offset.x, v.start_offset.y, v.start_offset.z],
-            seed: self.seed,
-            duration_s: end,
-            success,
-            time_to_goal_s: self.time_to_goal,
-            collisions: self.collisions.counts(),
-            inter_agent_distance_m: self.distances.stats(),
-            time_split_s: self.time_split,
-            max_teams: self.max_teams,
-            time_broken_s: self.time_broken,
-            splits: self.team_events.splits(),
-            merges: self.team_events.merges(),
-            separations: self.team_events.separations(),
-            deadlock,
-            compute_us_per_agent_iteration: Percentiles::of(&compute),
-            decision_delay_ms: Percentiles::of(&decision),
-            messages_per_agent_iteration: per_iteration(messages),
-            bytes_per_agent_iteration: per_iteration(bytes),
-            agent_iterations: iterations,
-            final_teams,
-            radio: self.radio.counters().total,
-            compute_samples_us: compute,
-            decision_samples_ms: decision,
-        };
+        let metrics = self.measures.finish(
+            v,
+            self.seed,
+            end,
+            &positions,
+            &views,
+            self.collisions.counts(),
+            totals,
+            self.radio.counters().total,
+        );
         RunResult {
             variant: v,
             metrics,
@@ -702,89 +582,4 @@ fn onboard_of(setup: AgentSetup) -> Result<Onboard, SimError> {
 /// Motion steps per period of `rate` (validated to be whole).
 fn steps_per_period(rate: f64, dt: f64) -> u64 {
     ((1.0 / (rate * dt)).round() as u64).max(1)
-}
-
-/// Distinct splits and merges of a run from the events every agent reports: a split
-/// reported by several members counts once, and so does a merge, which each side reports
-/// with its own team first.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
-pub struct TeamEvents {
-    splits: BTreeSet<(TeamId, [TeamId; 2])>,
-    merges: BTreeSet<([TeamId; 2], TeamId)>,
-    /// The teams that separated (each side reports it, from the same team).
-    separated: BTreeSet<TeamId>,
-}
-
-impl TeamEvents {
-    /// Records `event`; true if it is a split or merge not seen before.
-    pub fn record(&mut self, event: &Event) -> bool {
-        match event {
-            Event::Split { from, into } => self.splits.insert((*from, *into)),
-            Event::Merged { from, into } => {
-                let mut f = *from;
-                f.sort_unstable();
-                self.merges.insert((f, *into))
-            }
-            Event::Separated { from, .. } => self.separated.insert(*from),
-            _ => false,
-        }
-    }
-
-    pub fn splits(&self) -> u64 {
-        self.splits.len() as u64
-    }
-
-    pub fn merges(&self) -> u64 {
-        self.merges.len() as u64
-    }
-
-    pub fn separations(&self) -> u64 {
-        self.separated.len() as u64
-    }
-}
-
-/// Whether a team whose members are at `positions` is at its reference position `r`
-/// (see [`scenario::GoalCriteria`]): its centroid within `centroid_tolerance`,
-/// every member within `agent_tolerance`.
-pub fn team_at_goal(
-    goal: &scenario::GoalCriteria,
-    r: Vec3,
-    positions: impl Iterator<Item = Vec3> + Clone,
-) -> bool {
-    let c = centroid(positions.clone());
-    (c - r).norm() <= goal.centroid_tolerance
-        && positions
-            .into_iter()
-            .all(|p| (p - r).norm() <= goal.agent_tolerance)
-}
-
-/// Deadlock at `end` (see [`scenario::GoalCriteria`]): some of the `teams`
-/// initial teams is not at its goal (`at_goal(k)`) and its centroid moved less than
-/// `deadlock_distance` over the samples of `history` (time, centroid per team) within the
-/// last `deadlock_window`.
-pub fn deadlocked(
-    goal: &scenario::GoalCriteria,
-    end: f64,
-    history: &[(f64, Vec<Vec3>)],
-    teams: usize,
-    at_goal: impl Fn(usize) -> bool,
-) -> bool {
-    let from = end - goal.deadlock_window;
-    let window: Vec<&(f64, Vec<Vec3>)> =
-        history.iter().filter(|(t, _)| *t >= from - 1e-9).collect();
-    let Some(first) = window.first() else {
-        return false;
-    };
-    (0..teams).any(|k| {
-        !at_goal(k)
-            && window
-                .iter()
-                .all(|(_, c)| (c[k] - first.1[k]).norm() < goal.deadlock_distance)
-    })
-}
-
-/// The mean of `points` (the origin without points).
-pub fn centroid(points: impl Iterator<Item = Vec3>) -> Vec3 {
-    let (n, sum) = points.fold((0usize, Vec3::zeros()), |(n, s), p| (n + 1, s + p));
-    if n == 0 { sum } else { sum / n as f64 }
 }
