@@ -1,7 +1,9 @@
 //! `swarm run SCENARIO [--report DIR] [--only N] [--seed N]`: runs a scenario (every
 //! variant of its sweep, or one) in this process, prints a table of the runs and their
 //! summary, and writes `DIR/metrics.json`, `DIR/trace-<variant>.csv` and
-//! `DIR/events-<variant>.json` (default `DIR`: `reports/<scenario name>/`).
+//! `DIR/events-<variant>.json` (default `DIR`: `reports/<scenario name>/`). A run that
+//! breaks a membership invariant (`sim::invariants`) fails the command, naming the
+//! variant and seed that replay it.
 
 use std::fmt::Write as _;
 use std::io::BufWriter;
@@ -64,6 +66,21 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         std::fs::write(&events_path, serde_json::to_string_pretty(&r.events)?)
             .with_context(|| format!("cannot write {}", events_path.display()))?;
     }
+    // A broken membership invariant is a defect of the protocol: name the run that
+    // replays it, and fail after writing the report.
+    let mut violated = Vec::new();
+    for r in &results {
+        for v in &r.violations {
+            violated.push(format!(
+                "variant {} at t = {:.3} s: {} (replay: swarm run {} --only {} --seed {seed})",
+                r.variant.label(),
+                v.time,
+                v.what,
+                path.display(),
+                r.variant.index
+            ));
+        }
+    }
     let report = MetricsReport::new(results.into_iter().map(|r| r.metrics).collect());
     let metrics_path = dir.join("metrics.json");
     std::fs::write(&metrics_path, serde_json::to_string_pretty(&report)?)
@@ -77,7 +94,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         scenario.duration,
         dir.display()
     )?;
-    super::print_stdout(&table)
+    super::print_stdout(&table)?;
+    if !violated.is_empty() {
+        bail!("membership invariants broken:\n  {}", violated.join("\n  "));
+    }
+    Ok(())
 }
 
 /// The table of the runs and their summary, one line per run and per group, and how to

@@ -16,6 +16,7 @@
 //! the variant and the seed.
 
 mod error;
+pub mod invariants;
 pub mod metrics;
 mod simulation;
 pub mod trace;

@@ -38,6 +38,7 @@ use tracing::{debug, info_span};
 use world::{CollisionCounter, Contact, DroneModel, PointMass, World};
 
 use crate::SimError;
+use crate::invariants::{MembershipWatch, Violation};
 use crate::metrics::{AgentTotals, AgentView, RunAccumulator, RunMetrics};
 use crate::trace::TraceRow;
 
@@ -57,6 +58,8 @@ pub struct RunResult {
     /// Every agent event in the order they happened.
     pub events: Vec<LoggedEvent>,
     pub trace: Vec<TraceRow>,
+    /// Broken membership invariants ([`crate::invariants`]); empty in a correct run.
+    pub violations: Vec<Violation>,
 }
 
 /// Runs variant `variant` of `scenario` with `seed` (module doc).
@@ -190,6 +193,7 @@ struct Simulation<'a> {
     // Measures.
     collisions: CollisionCounter,
     measures: RunAccumulator<'a>,
+    watch: MembershipWatch,
     probe: Option<&'a mut dyn Probe>,
     /// Poses, sensed obstacles and their shapes handed over at a planner instant.
     instant: InstantBuffers,
@@ -254,6 +258,7 @@ impl<'a> Simulation<'a> {
             min_norm: MinNormWorkspace::default(),
             collisions: CollisionCounter::default(),
             measures: RunAccumulator::new(scenario),
+            watch: MembershipWatch::default(),
             probe: None,
             instant: InstantBuffers::default(),
         })
@@ -294,9 +299,11 @@ impl<'a> Simulation<'a> {
                 let s = &mut self.drones[i];
                 s.crashed = true;
                 s.command = Vec3::zeros();
+                self.watch.down(now, s.id);
                 self.wakes.retain(|w| w.0.agent != i);
             } else if !crashed && self.drones[i].crashed {
                 debug!(agent = self.drones[i].id, "restarted");
+                self.watch.up(now, self.drones[i].id);
                 self.restart_agent(i)?;
             }
         }
@@ -443,6 +450,7 @@ impl<'a> Simulation<'a> {
                     }));
                 }
                 Output::Event(event) => {
+                    self.watch.event(now, id, &event);
                     if self.measures.event(&event) {
                         debug!(agent = id, t = now, ?event, "team event");
                     }
@@ -562,6 +570,7 @@ impl<'a> Simulation<'a> {
             metrics,
             events: self.events,
             trace: self.trace,
+            violations: self.watch.finish(),
         }
     }
 }

@@ -160,3 +160,21 @@ fn unknown_variant_is_an_error() {
         })
     ));
 }
+
+#[test]
+fn membership_invariants_hold_over_seeds_of_a_lossy_radio_with_a_crash_and_a_restart() {
+    // Every embedded run checks them; here over many draws of loss, jitter and
+    // duplication, and over the fault scenario's partition-free crash and rejoin.
+    let s = faulty_quick();
+    for seed in 0..24 {
+        let r = run_scenario(&s, 0, seed).unwrap();
+        assert!(
+            r.violations.is_empty(),
+            "seed {seed} (replay: swarm run with --seed {seed}): {:?}",
+            r.violations
+        );
+    }
+    let faults = load("faults.toml");
+    let r = run_scenario(&faults, 0, faults.seed).unwrap();
+    assert!(r.violations.is_empty(), "{:?}", r.violations);
+}

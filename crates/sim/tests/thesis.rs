@@ -86,6 +86,7 @@ fn thesis_static_every_start_reaches_the_reference_without_collision() {
             m.label,
             m.collisions
         );
+        assert!(r.violations.is_empty(), "{}: {:?}", m.label, r.violations);
     }
 }
 
@@ -183,6 +184,7 @@ fn sixteen_split_eight_and_eight_around_the_obstacle_and_merge_into_one_team_aga
     let m = &run.metrics;
     assert!(m.success, "{m:?}");
     assert_eq!(m.collisions.robot_robot + m.collisions.robot_obstacle, 0);
+    assert!(run.violations.is_empty(), "{:?}", run.violations);
     let split = first_split(&run).expect("the team of sixteen splits");
     let mut sizes: Vec<usize> = split.teams.iter().map(|g| g.len()).collect();
     sizes.sort_unstable();
