@@ -9,10 +9,12 @@ use crate::gdofcr::{AgentView, Obstacle, RegionParams};
 use crate::goal::{GoalError, preferred_velocity};
 use crate::inflation::InflationSettings;
 
-/// A convex obstacle by its vertices, with an optional constant velocity (2-1-2).
+/// An obstacle as a region problem is handed it, what the agent knows of it at the
+/// problem's instant: its vertices now and an optional constant velocity (2-1-2). (The
+/// world's obstacles, shapes that move over a whole run, are `world::ObstacleSpec`.)
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct ObstacleSpec {
+pub struct ObstacleSnapshot {
     pub vertices: Vec<[f64; 3]>,
     #[serde(default)]
     pub velocity: Option<[f64; 3]>,
@@ -50,7 +52,7 @@ pub enum Method {
 pub struct RegionProblem {
     #[serde(default)]
     pub method: Method,
-    pub obstacles: Vec<ObstacleSpec>,
+    pub obstacles: Vec<ObstacleSnapshot>,
     pub position: [f64; 3],
     #[serde(default)]
     pub velocity: Option<[f64; 3]>,
