@@ -609,3 +609,100 @@ impl<T: Clone> CloneFromSlice<T> for Vec<T> {
         self.extend_from_slice(tail);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn core(range_filter: Option<f64>) -> Onboard {
+        let config = protocol::AgentConfig::with_defaults(0, vec![0, 1, 2]);
+        let reference = Reference::Fixed {
+            position: Vec3::new(10.0, 0.0, 1.0),
+        };
+        let agent = Agent::new(config, reference).unwrap();
+        let mut config = OnboardConfig::new(PlannerParams::default(), 5.0, 1.0);
+        config.range_filter = range_filter;
+        Onboard::new(agent, config).unwrap()
+    }
+
+    fn pose(x: f64) -> Pose {
+        Pose {
+            time: 0.0,
+            position: Vec3::new(x, 0.0, 1.0),
+            velocity: Vec3::zeros(),
+        }
+    }
+
+    #[test]
+    fn the_range_filter_drops_radio_from_senders_beyond_it() {
+        for (filter, dropped) in [(Some(3.0), 1), (None, 0)] {
+            let mut c = core(filter);
+            let poses = [(0, pose(0.0)), (1, pose(10.0)), (2, pose(2.0))];
+            c.handle(Input::Poses {
+                now: 0.0,
+                poses: &poses,
+            });
+            // Bytes the agent cannot decode: it counts them, the filter counts its own.
+            for from in [1, 2] {
+                c.handle(Input::Radio {
+                    now: 0.01,
+                    from: Some(from),
+                    bytes: b"not an envelope",
+                });
+            }
+            let out_of_range = c.stats().dropped.get("radio/out_of_range").copied();
+            assert_eq!(out_of_range.unwrap_or(0), dropped, "filter {filter:?}");
+            assert_eq!(c.stats().radio_in, 2 - dropped);
+            // A sender whose pose is unknown is not judged.
+            c.handle(Input::Radio {
+                now: 0.02,
+                from: Some(7),
+                bytes: b"x",
+            });
+            assert_eq!(c.stats().radio_in, 3 - dropped);
+        }
+    }
+
+    #[test]
+    fn a_step_waits_for_the_poses_of_its_instant_and_holds_radio_meanwhile() {
+        let mut c = core(None);
+        let at = |t: f64, x: f64| Pose { time: t, ..pose(x) };
+        // Instant 0: both poses in, the step runs.
+        c.handle(Input::Poses {
+            now: 0.0,
+            poses: &[(0, at(0.0, 0.0)), (1, at(0.0, 2.0))],
+        });
+        assert_eq!(c.stats().planner_steps, 1);
+        // Instant 0.2: only the own pose so far: the step waits, radio is held.
+        c.handle(Input::Poses {
+            now: 0.2,
+            poses: &[(0, at(0.2, 0.0))],
+        });
+        assert_eq!(c.stats().planner_steps, 1);
+        assert!(c.step_waiting);
+        // It wants a tick when its wait runs out at the latest.
+        assert!(c.poll_timeout().is_some_and(|t| t <= 0.25 + 1e-9));
+        c.handle(Input::Radio {
+            now: 0.21,
+            from: None,
+            bytes: b"held",
+        });
+        assert_eq!(c.held_radio.len(), 1);
+        // The neighbour's pose completes the instant: the step runs, radio released.
+        c.handle(Input::Poses {
+            now: 0.22,
+            poses: &[(1, at(0.2, 2.0))],
+        });
+        assert_eq!(c.stats().planner_steps, 2);
+        assert!(c.held_radio.is_empty());
+        // Instant 0.4 without the neighbour: the pose wait runs it on a tick.
+        c.handle(Input::Poses {
+            now: 0.4,
+            poses: &[(0, at(0.4, 0.0))],
+        });
+        c.handle(Input::Tick { now: 0.44 });
+        assert_eq!(c.stats().planner_steps, 2);
+        c.handle(Input::Tick { now: 0.45 });
+        assert_eq!(c.stats().planner_steps, 3);
+    }
+}

@@ -269,3 +269,48 @@ fn a_start_with_a_body_outside_the_workspace_is_refused_by_agent() {
         "{e}"
     );
 }
+
+#[test]
+fn the_example_agent_file_sets_up_drone_0_exactly_as_thesis_static_does() {
+    let path = common::scenario_path("../agents/agent-0.toml");
+    let file = scenario::AgentFile::from_toml_str(&std::fs::read_to_string(path).unwrap())
+        .expect("valid agent file");
+    assert_eq!(file.clock.map(|c| c.epoch), Some(1_797_465_600));
+    let from_file = file.setup().unwrap();
+    let from_scenario = scenario::agent_setup(&load("thesis-static.toml"), 0, 0).unwrap();
+    // The same agent, planner and radio range (Debug: the configs hold no NaN).
+    assert_eq!(
+        format!("{:?}", from_file.config),
+        format!("{:?}", from_scenario.config)
+    );
+    assert_eq!(from_file.reference, from_scenario.reference);
+    assert_eq!(from_file.planner, from_scenario.planner);
+    assert_eq!(from_file.planner_rate, from_scenario.planner_rate);
+    assert_eq!(from_file.radio_range, from_scenario.radio_range);
+}
+
+#[test]
+fn agent_files_are_checked_with_the_key_named() {
+    let base = "id = 1\nteam = [0, 1]\n[reference]\nkind = \"fixed\"\nposition = [1.0, 2.0, 3.0]\n";
+    assert!(scenario::AgentFile::from_toml_str(base).is_ok());
+    let key = |text: &str| match scenario::AgentFile::from_toml_str(text) {
+        Err(ScenarioError::Invalid { key, .. }) => key,
+        other => panic!("expected an invalid value, got {other:?}"),
+    };
+    assert_eq!(
+        key(&base.replace("team = [0, 1]", "team = [0, 2]")),
+        "agent.team"
+    );
+    assert_eq!(
+        key(&format!("{base}[robot]\nradius = -1.0\n")),
+        "agent.robot.radius"
+    );
+    assert_eq!(
+        key(&format!("radio_range = 0.0\n{base}")),
+        "agent.radio_range"
+    );
+    assert!(matches!(
+        scenario::AgentFile::from_toml_str(&format!("bogus = 1\n{base}")),
+        Err(ScenarioError::Parse(_))
+    ));
+}
