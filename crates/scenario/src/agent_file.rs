@@ -137,13 +137,14 @@ impl AgentFile {
             obstacle_consensus: self.obstacle_consensus,
             start_offset: geom::Vec3::zeros(),
         };
-        drone_setup(
-            &self.drone(),
-            "agent",
+        let drone = self.drone();
+        Ok(drone_setup(
+            &drone,
+            drone.template_library("agent")?,
             variant,
             self.id,
             self.team.clone(),
             self.reference.clone(),
-        )
+        ))
     }
 }

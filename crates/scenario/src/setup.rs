@@ -2,11 +2,12 @@
 //! into what its onboard software runs, shared by the embedded simulation and the agent
 //! peer, so that both run exactly the same agent.
 
+use formation::TemplateLibrary;
 use planner::PlannerParams;
 use protocol::{AgentConfig, AgentId, Reference};
 
+use crate::SetupError;
 use crate::schema::{DroneSettings, Scenario, Variant};
-use crate::{ScenarioError, SetupError};
 
 /// Everything one drone's onboard software needs.
 #[derive(Debug, Clone)]
@@ -48,26 +49,25 @@ pub fn agent_config(
     }
 }
 
-/// The setup of a drone with `drone`'s settings, in its initial team `members` (sorted
-/// here) with `reference`; errors name `<prefix>.`.
+/// The setup of a drone with `drone`'s settings and formation `templates`, in its
+/// initial team `members` (sorted here) with `reference`.
 pub(crate) fn drone_setup(
     drone: &DroneSettings<'_>,
-    prefix: &str,
+    templates: TemplateLibrary,
     variant: Variant,
     id: AgentId,
     mut members: Vec<AgentId>,
     reference: Reference,
-) -> Result<AgentSetup, ScenarioError> {
+) -> AgentSetup {
     members.sort_unstable();
-    let templates = drone.template_library(prefix)?;
-    Ok(AgentSetup {
+    AgentSetup {
         config: agent_config(drone, variant, id, members, templates),
         reference,
         planner: drone.planner_params(),
         planner_rate: drone.planner.rate,
         slow_radius: drone.planner.slow_radius,
         radio_range: drone.radio_range,
-    })
+    }
 }
 
 /// The setup of agent `id` in variant `variant` of `scenario`.
@@ -82,15 +82,17 @@ pub fn agent_setup(
         variant,
         count: variants.len(),
     })?;
-    variant_setup(scenario, v, id)
+    variant_setup(scenario, v, id, &scenario.template_library()?)
 }
 
-/// The setup of agent `id` running `variant` of a scenario that was validated already
-/// (a simulation sets up all its drones from one validation).
+/// The setup of agent `id` running `variant` of a scenario that was validated already,
+/// with its template library (a simulation sets up all its drones from one validation
+/// and one library).
 pub fn variant_setup(
     scenario: &Scenario,
     variant: Variant,
     id: AgentId,
+    templates: &TemplateLibrary,
 ) -> Result<AgentSetup, SetupError> {
     if !scenario.agents.iter().any(|a| a.id == id) {
         return Err(SetupError::NoSuchAgent(id));
@@ -102,12 +104,12 @@ pub fn variant_setup(
         .ok_or(SetupError::NoTeam(id))?;
     Ok(drone_setup(
         &scenario.drone(),
-        "scenario",
+        templates.clone(),
         variant,
         id,
         team.members.clone(),
         team.reference.clone(),
-    )?)
+    ))
 }
 
 #[cfg(test)]

@@ -33,8 +33,9 @@ pub struct MembershipWatch {
     merges: BTreeMap<TeamId, ([TeamId; 2], f64, BTreeSet<TeamId>)>,
     /// Every agent's team changes, crashes and restarts, in time order.
     history: Vec<(f64, AgentId, Change)>,
-    /// The views of the step being checked: per agent, the team claiming it and who.
-    seen: BTreeMap<AgentId, (TeamId, AgentId)>,
+    /// The claims of the step being checked: (member, team, holder of the view); a
+    /// buffer reused from step to step.
+    claims: Vec<(AgentId, TeamId, AgentId)>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -56,26 +57,33 @@ impl MembershipWatch {
         views: impl Iterator<Item = (AgentId, TeamId, &'v [AgentId])>,
         alive: impl Fn(AgentId) -> bool,
     ) {
-        self.seen.clear();
+        self.claims.clear();
         for (holder, team, members) in views {
-            for &m in members.iter().filter(|&&m| alive(m)) {
-                match self.seen.get(&m) {
-                    Some(&(other, other_holder)) if other != team => {
-                        self.violate(
-                            t,
-                            format!(
-                                "agent {m} is in the view of team {:x} (agent {other_holder}) \
-                                 and of team {:x} (agent {holder})",
-                                other.0, team.0
-                            ),
-                        );
-                    }
-                    Some(_) => {}
-                    None => {
-                        self.seen.insert(m, (team, holder));
-                    }
-                }
-            }
+            self.claims.extend(
+                members
+                    .iter()
+                    .filter(|&&m| alive(m))
+                    .map(|&m| (m, team, holder)),
+            );
+        }
+        self.claims
+            .sort_unstable_by_key(|&(m, team, holder)| (m, team.0, holder));
+        // Sorted by member, then team: two teams claiming one member stand side by side.
+        let conflicts: Vec<String> = self
+            .claims
+            .windows(2)
+            .filter(|w| w[0].0 == w[1].0 && w[0].1 != w[1].1)
+            .map(|w| {
+                let ((m, a, ha), (_, b, hb)) = (w[0], w[1]);
+                format!(
+                    "agent {m} is in the view of team {:x} (agent {ha}) and of team {:x} \
+                     (agent {hb})",
+                    a.0, b.0
+                )
+            })
+            .collect();
+        for what in conflicts {
+            self.violate(t, what);
         }
     }
 

@@ -194,6 +194,10 @@ struct Simulation<'a> {
     collisions: CollisionCounter,
     measures: RunAccumulator<'a>,
     watch: MembershipWatch,
+    /// The scenario's formation templates, built once for every drone and restart.
+    templates: formation::TemplateLibrary,
+    /// Positions and views of a motion step, reused from one to the next.
+    step_buffers: (Vec<Vec3>, Vec<Option<AgentView>>),
     probe: Option<&'a mut dyn Probe>,
     /// Poses, sensed obstacles and their shapes handed over at a planner instant.
     instant: InstantBuffers,
@@ -212,12 +216,13 @@ impl<'a> Simulation<'a> {
         let radio = Radio::new(scenario.radio.clone(), scenario.faults.clone(), seed)
             .map_err(SimError::Radio)?;
         let robot = scenario.robot;
+        let templates = scenario.template_library()?;
 
         let mut agents: Vec<_> = scenario.agents.iter().collect();
         agents.sort_by_key(|a| a.id);
         let mut drones = Vec::with_capacity(agents.len());
         for spec in agents {
-            let setup = scenario::variant_setup(scenario, variant, spec.id)?;
+            let setup = scenario::variant_setup(scenario, variant, spec.id, &templates)?;
             let onboard = onboard_of(setup)?;
             let start = spec.position + variant.start_offset;
             drones.push(Drone {
@@ -259,6 +264,8 @@ impl<'a> Simulation<'a> {
             collisions: CollisionCounter::default(),
             measures: RunAccumulator::new(scenario),
             watch: MembershipWatch::default(),
+            templates,
+            step_buffers: Default::default(),
             probe: None,
             instant: InstantBuffers::default(),
         })
@@ -314,7 +321,7 @@ impl<'a> Simulation<'a> {
     /// with its initial team's reference; it rejoins by merging.
     fn restart_agent(&mut self, i: usize) -> Result<(), SimError> {
         let id = self.drones[i].id;
-        let mut setup = scenario::variant_setup(self.scenario, self.variant, id)?;
+        let mut setup = scenario::variant_setup(self.scenario, self.variant, id, &self.templates)?;
         setup.config.initial_team = vec![id];
         let onboard = onboard_of(setup)?;
         let s = &mut self.drones[i];
@@ -498,9 +505,21 @@ impl<'a> Simulation<'a> {
             },
         );
 
-        let positions: Vec<Vec3> = states.iter().map(|st| st.position).collect();
-        let views = self.views();
+        let (mut positions, mut views) = std::mem::take(&mut self.step_buffers);
+        positions.clear();
+        positions.extend(states.iter().map(|st| st.position));
+        self.views_into(&mut views);
         self.measures.step(t, dt, Some(&positions), &views, sample);
+        self.step_buffers = (positions, views);
+        let (drones, index_of) = (&self.drones, &self.index_of);
+        self.watch.views(
+            t,
+            drones.iter().filter(|s| !s.crashed).map(|s| {
+                let (team, members) = s.onboard.team();
+                (s.id, team, members)
+            }),
+            |m| index_of.get(&m).is_some_and(|&i| !drones[i].crashed),
+        );
         if sample {
             for (s, st) in self.drones.iter().zip(&states) {
                 self.trace.push(TraceRow {
@@ -519,15 +538,19 @@ impl<'a> Simulation<'a> {
 
     /// Every live agent's own view of its team (a crashed one has none).
     fn views(&self) -> Vec<Option<AgentView>> {
-        self.drones
-            .iter()
-            .map(|s| {
-                (!s.crashed).then(|| AgentView {
-                    team: s.onboard.team().0.0,
-                    broken: s.onboard.target().is_some_and(|t| !t.in_region),
-                })
+        let mut views = Vec::new();
+        self.views_into(&mut views);
+        views
+    }
+
+    fn views_into(&self, views: &mut Vec<Option<AgentView>>) {
+        views.clear();
+        views.extend(self.drones.iter().map(|s| {
+            (!s.crashed).then(|| AgentView {
+                team: s.onboard.team().0.0,
+                broken: s.onboard.target().is_some_and(|t| !t.in_region),
             })
-            .collect()
+        }));
     }
 
     fn finish(mut self, end: f64) -> RunResult {
