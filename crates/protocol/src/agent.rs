@@ -125,10 +125,10 @@ pub enum ConfigError {
     #[error("{key}: {reason}")]
     Invalid { key: &'static str, reason: String },
     /// `region`: the region parameters.
-    #[error("region: {0}")]
+    #[error("region")]
     Region(#[source] RegionError),
     /// `formation`: the formation settings.
-    #[error("formation: {0}")]
+    #[error("formation")]
     Formation(#[source] FormationError),
 }
 
@@ -1663,8 +1663,10 @@ mod tests {
         c.region.tau = -1.0;
         let e = Agent::new(c, reference.clone()).unwrap_err();
         assert!(matches!(e, ConfigError::Region(_)), "{e:?}");
+        // The message names the key; the cause is the source, so a chain prints it once.
         let source = e.source().expect("a source").to_string();
-        assert_eq!(e.to_string(), format!("region: {source}"));
+        assert_eq!(e.to_string(), "region");
+        assert!(!source.is_empty());
         let mut c = AgentConfig::with_defaults(1, vec![1]);
         c.formation.weights.scale = f64::NAN;
         let e = Agent::new(c, reference).unwrap_err();

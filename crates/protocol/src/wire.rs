@@ -64,13 +64,13 @@ pub enum WireError {
     WrongVersion { got: u16 },
     #[error("swarm {got}, expected {expected}")]
     WrongSwarm { got: u32, expected: u32 },
-    #[error("undecodable: {0}")]
+    #[error("undecodable")]
     Malformed(#[source] postcard::Error),
     /// The envelope ended before the message did.
     #[error("undecodable: {0} trailing bytes")]
     TrailingBytes(usize),
     /// [`encode`] failed (not a drop reason: nothing was received).
-    #[error("unencodable: {0}")]
+    #[error("unencodable")]
     Unencodable(#[source] postcard::Error),
     #[error("{what}: {count} exceeds the limit of {max}")]
     TooMany {
