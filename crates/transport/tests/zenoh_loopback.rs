@@ -239,12 +239,24 @@ async fn agents_in_direct_mode_talk_and_fly_against_a_fake_world() {
         assert_eq!(s.members, vec![0, 1, 2], "agent {id} lost its team");
         assert!(s.target.is_some(), "agent {id} has no target");
         // Only radio messages that arrived before the agent's first clock sample may be
-        // dropped (the agents hear the world's clock at slightly different instants).
+        // dropped (the agents hear the world's clock at slightly different instants), and
+        // in direct mode those of a sender beyond r_C: agents 0 and 2 start exactly r_C
+        // (3 m) apart, and the range filter holds the radio to the method's r_C.
         assert!(
-            s.dropped.keys().all(|k| k == "radio/no_clock"),
+            s.dropped
+                .keys()
+                .all(|k| k == "radio/no_clock" || k == "radio/out_of_range"),
             "agent {id} dropped {:?}",
             s.dropped
         );
+        // The middle drone is 1.5 m from both others: it hears everything.
+        if *id == 1 {
+            assert!(
+                !s.dropped.contains_key("radio/out_of_range"),
+                "agent 1 dropped {:?}",
+                s.dropped
+            );
+        }
         assert!(
             s.agent_dropped.is_empty(),
             "agent {id}: {:?}",
