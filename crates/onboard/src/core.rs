@@ -173,6 +173,9 @@ pub struct Onboard<S: Stopwatch = WallStopwatch> {
     next_plan: Option<Time>,
     /// The due step at `next_plan` waits for its poses (as of the last input).
     step_waiting: bool,
+    /// The step at this instant ran with radio held for it, to be handed over at the
+    /// next tick.
+    release_due: Option<Time>,
     /// Requested wake-ups: how often each time was asked for, by the bits of the
     /// non-negative finite times (ordered like them).
     wakes: BTreeMap<u64, u32>,
@@ -230,6 +233,7 @@ impl<S: Stopwatch> Onboard<S> {
             started: false,
             next_plan: None,
             step_waiting: false,
+            release_due: None,
             wakes: BTreeMap::new(),
             own_pose: None,
             poses: BTreeMap::new(),
@@ -287,7 +291,8 @@ impl<S: Stopwatch> Onboard<S> {
 
     /// The earliest time the core wants a [`Input::Tick`] (a real-time shell sleeps
     /// until then, or until its next input): the agent's next wake-up not held by a
-    /// waiting step, the next planner instant, or the end of the current pose wait.
+    /// waiting step, the next planner instant, the end of the current pose wait, or the
+    /// instant whose held radio is still to be handed over.
     pub fn poll_timeout(&self) -> Option<Time> {
         let waiting = self.waiting_step();
         let plan = self.next_plan.map(|at| match waiting {
@@ -299,10 +304,10 @@ impl<S: Stopwatch> Onboard<S> {
             .first_key_value()
             .map(|(&b, _)| f64::from_bits(b))
             .filter(|&w| waiting.is_none_or(|at| w < at - TIME_TOL));
-        match (wake, plan) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
-        }
+        [wake, plan, self.release_due]
+            .into_iter()
+            .flatten()
+            .reduce(f64::min)
     }
 
     /// The planner instant that is due and waiting for its poses, if any (as of the
@@ -340,12 +345,16 @@ impl<S: Stopwatch> Onboard<S> {
                     self.drop_input("sensed/shapes_mismatch");
                 }
             }
-            Input::Radio { now, from, bytes } => self.on_radio(now, from, bytes),
+            Input::Radio { now, from, bytes } => {
+                self.release_radio(now);
+                self.on_radio(now, from, bytes);
+            }
             Input::Reference { now, reference } => {
                 self.run_agent(now, protocol::Input::Reference(reference));
             }
             Input::Tick { now } => {
                 self.schedule(now, false);
+                self.release_radio(now);
                 self.tick_wake(now);
             }
         }
@@ -366,8 +375,8 @@ impl<S: Stopwatch> Onboard<S> {
         }
         self.stats.radio_in += 1;
         // A due step waits for its poses: a neighbour's message must not start the
-        // agent's epoch on the observation before it.
-        if self.next_plan.is_some_and(|at| at <= now) {
+        // agent's epoch on the observation before it (nor overtake one held for it).
+        if self.next_plan.is_some_and(|at| at <= now) || !self.held_radio.is_empty() {
             if self.held_radio.len() < MAX_HELD_RADIO {
                 self.held_radio.push(bytes.to_vec());
             } else {
@@ -409,8 +418,12 @@ impl<S: Stopwatch> Onboard<S> {
                 } else {
                     next
                 });
+                // The radio held for the step is handed over at the next tick, after
+                // the shell has sent the setpoint (it may start the agent's next round).
                 self.plan_step(now);
-                self.release_radio(now);
+                if !self.held_radio.is_empty() {
+                    self.release_due = Some(at);
+                }
             } else {
                 self.step_waiting = true;
             }
@@ -435,8 +448,13 @@ impl<S: Stopwatch> Onboard<S> {
         self.run_agent(now, protocol::Input::Tick { now });
     }
 
-    /// The radio messages held back by a waiting planner step, in arrival order.
+    /// The radio messages held back by a planner step, in arrival order, once no step
+    /// is due.
     fn release_radio(&mut self, now: Time) {
+        if self.held_radio.is_empty() || self.next_plan.is_some_and(|at| at <= now) {
+            return;
+        }
+        self.release_due = None;
         let held = std::mem::take(&mut self.held_radio);
         for bytes in &held {
             self.run_agent(now, protocol::Input::Message { now, bytes });
@@ -694,7 +712,13 @@ mod tests {
             poses: &[(1, at(0.2, 2.0))],
         });
         assert_eq!(c.stats().planner_steps, 2);
+        // ... and the held radio goes to the agent at the next tick, after the shell has
+        // sent the setpoint; until then later messages queue behind it.
+        assert_eq!(c.held_radio.len(), 1);
+        assert!(c.poll_timeout().is_some_and(|t| t <= 0.22));
+        c.handle(Input::Tick { now: 0.22 });
         assert!(c.held_radio.is_empty());
+        assert_eq!(c.poll_timeout().map(|t| t <= 0.22), Some(false));
         // Instant 0.4 without the neighbour: the pose wait runs it on a tick.
         c.handle(Input::Poses {
             now: 0.4,

@@ -102,6 +102,9 @@ pub enum DriverError {
     SubscriptionClosed(String),
 }
 
+/// Ticks in a row at one wake-up of the loop, at most.
+const MAX_TICKS_PER_WAKE: usize = 4096;
+
 /// Seconds since `epoch_unix_s` of the Unix time `unix_ns`, from integer nanoseconds.
 pub fn swarm_time(unix_ns: i128, epoch_unix_s: u64) -> f64 {
     let since = unix_ns - i128::from(epoch_unix_s) * 1_000_000_000;
@@ -224,11 +227,20 @@ impl Driver {
                 },
                 () = tokio::time::sleep(sleep) => {}
             }
-            if let Some(now) = clock.now() {
-                shell.tick_due(now);
-            }
+            // What the input produced goes out first (a setpoint before the agent's
+            // work on its wake-ups), then one tick at a time, each published at once.
             shell.take_outbox(&mut outbox);
             io.put_all(&mut outbox, shell).await;
+            if let Some(now) = clock.now() {
+                // The bound only guards against a core asking for one instant forever.
+                for _ in 0..MAX_TICKS_PER_WAKE {
+                    if !shell.tick_if_due(now) {
+                        break;
+                    }
+                    shell.take_outbox(&mut outbox);
+                    io.put_all(&mut outbox, shell).await;
+                }
+            }
             publish_stats(&self.shared, shell);
         };
         if let Err(e) = token.undeclare().await {

@@ -240,16 +240,16 @@ impl<S: Stopwatch> Shell<S> {
         self.drain();
     }
 
-    /// Ticks the core until nothing is due at `now` (one tick per requested wake-up).
-    pub fn tick_due(&mut self, now: Time) {
-        // Each tick takes one request or runs the planner step; the bound only guards
-        // against a core that would ask for the same instant forever.
-        for _ in 0..4096 {
-            if !self.poll_timeout().is_some_and(|at| at <= now) {
-                return;
-            }
-            self.on_tick(now);
+    /// Ticks the core once if anything is due at `now` (one requested wake-up, or the
+    /// planner step); false if nothing was. A real-time shell calls it until it says
+    /// false, publishing between calls, so that a setpoint never waits behind the
+    /// agent's work on the wake-ups after it.
+    pub fn tick_if_due(&mut self, now: Time) -> bool {
+        if !self.poll_timeout().is_some_and(|at| at <= now) {
+            return false;
         }
+        self.on_tick(now);
+        true
     }
 
     fn drain(&mut self) {
