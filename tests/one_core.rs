@@ -3,11 +3,16 @@
 //! the same broadcasts, setpoints and events. And the core keeps its schedule on
 //! present-day Unix times, counted from a swarm epoch as the driver counts them.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
+
+use ed25519_dalek::SigningKey;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 use geom::SensedObstacle;
 use onboard::{Input, Onboard, OnboardConfig, Output, Pose, Setpoint, Stopwatch, Telemetry};
-use protocol::{AgentId, Event};
+use protocol::{AgentId, Event, wire};
 use scenario::Scenario;
 use sim::Probe;
 use transport::keys::Keys;
@@ -85,24 +90,25 @@ fn shell_for(s: &Scenario, agent: AgentId, variant: usize) -> Shell<Counter> {
     Shell::new(core, Keys::new(s.swarm_id), RadioMode::Emulated)
 }
 
-#[test]
-fn a_drone_replayed_through_the_driver_shell_does_what_it_did_embedded() {
-    let s = load("thesis-static.toml");
-    let (variant, agent) = (6, 2); // the frontal start: a split and a merge
-    let mut rec = Recorder {
-        agent,
-        ..Recorder::default()
-    };
-    let run = sim::run_scenario_probed(&s, variant, s.seed, &mut rec).unwrap();
-    assert!(
-        run.metrics.splits >= 1,
-        "the replayed life should hold a split"
-    );
-    assert!(rec.broadcasts.len() > 100 && rec.setpoints.len() > 50);
+/// What a shell published over a replayed life: broadcasts (as the envelopes inside,
+/// when sealed), setpoints and events.
+#[derive(Default)]
+struct Life {
+    broadcasts: Vec<Vec<u8>>,
+    setpoints: Vec<Setpoint>,
+    events: Vec<Event>,
+}
 
-    let keys = Keys::new(s.swarm_id);
-    let mut shell = shell_for(&s, agent, variant);
-    let (mut broadcasts, mut setpoints, mut events) = (Vec::new(), Vec::new(), Vec::new());
+/// Feeds `rec`'s inputs to `shell` as the driver would, each radio input as the samples
+/// `radio` makes of it (the recorded bytes, sealed, with attacks beside them).
+fn replay<S: Stopwatch>(
+    shell: &mut Shell<S>,
+    keys: &Keys,
+    rec: &Recorder,
+    mut radio: impl FnMut(f64, &[u8]) -> Vec<Vec<u8>>,
+) -> Life {
+    let agent = rec.agent;
+    let mut life = Life::default();
     for input in &rec.inputs {
         match input {
             Recorded::Poses(now, poses) => {
@@ -120,37 +126,192 @@ fn a_drone_replayed_through_the_driver_shell_does_what_it_did_embedded() {
                 };
                 shell.on_sensed(&messages::encode(&sensed), Some(*now));
             }
-            Recorded::Radio(now, bytes) => shell.on_radio(&keys.radio_in(agent), bytes, Some(*now)),
+            Recorded::Radio(now, bytes) => {
+                for sample in radio(*now, bytes) {
+                    shell.on_radio(&keys.radio_in(agent), &sample, Some(*now));
+                }
+            }
             Recorded::Tick(now) => shell.on_tick(*now),
         }
+        let sealed = shell.is_sealed();
         for p in shell.outbox() {
+            let open = |b: Vec<u8>| {
+                if sealed {
+                    seal::frame::parse(&b).unwrap().payload.to_vec()
+                } else {
+                    b
+                }
+            };
             match p {
-                Publication::Radio(b) => broadcasts.push(b),
-                Publication::Setpoint(b) => {
-                    setpoints.push(messages::decode::<Setpoint>(&b).unwrap())
-                }
-                Publication::Telemetry(b) => {
-                    events.extend(messages::decode::<Telemetry>(&b).unwrap().events)
-                }
+                Publication::Radio(b) => life.broadcasts.push(open(b)),
+                Publication::Setpoint(b) => life
+                    .setpoints
+                    .push(messages::decode::<Setpoint>(&open(b)).unwrap()),
+                Publication::Telemetry(b) => life
+                    .events
+                    .extend(messages::decode::<Telemetry>(&b).unwrap().events),
             }
         }
     }
-    assert!(
-        shell.stats().dropped.is_empty(),
-        "{:?}",
-        shell.stats().dropped
-    );
-    assert_eq!(broadcasts.len(), rec.broadcasts.len());
-    assert!(broadcasts == rec.broadcasts, "the radio bytes differ");
-    assert_eq!(events, rec.events);
-    assert_eq!(setpoints.len(), rec.setpoints.len());
-    for (a, b) in setpoints.iter().zip(&rec.setpoints) {
+    life
+}
+
+/// Asserts that `life` is the recorded one.
+fn assert_same_life(life: &Life, rec: &Recorder) {
+    assert_eq!(life.broadcasts.len(), rec.broadcasts.len());
+    assert!(life.broadcasts == rec.broadcasts, "the radio bytes differ");
+    assert_eq!(life.events, rec.events);
+    assert_eq!(life.setpoints.len(), rec.setpoints.len());
+    for (a, b) in life.setpoints.iter().zip(&rec.setpoints) {
         assert_eq!(a.time, b.time);
         assert_eq!(a.target, b.target);
         // The shell rebuilds the obstacles' hulls from their vertices: the planner's
         // velocity agrees to float noise.
         assert!((a.velocity - b.velocity).norm() < 1e-9, "{a:?} vs {b:?}");
     }
+}
+
+/// Agent 2's life at the frontal start of thesis-static: a split and a merge.
+fn frontal_life() -> (Scenario, usize, Recorder) {
+    let s = load("thesis-static.toml");
+    let (variant, agent) = (6, 2);
+    let mut rec = Recorder {
+        agent,
+        ..Recorder::default()
+    };
+    let run = sim::run_scenario_probed(&s, variant, s.seed, &mut rec).unwrap();
+    assert!(
+        run.metrics.splits >= 1,
+        "the replayed life should hold a split"
+    );
+    assert!(rec.broadcasts.len() > 100 && rec.setpoints.len() > 50);
+    (s, variant, rec)
+}
+
+#[test]
+fn a_drone_replayed_through_the_driver_shell_does_what_it_did_embedded() {
+    let (s, variant, rec) = frontal_life();
+    let keys = Keys::new(s.swarm_id);
+    let mut shell = shell_for(&s, rec.agent, variant);
+    let life = replay(&mut shell, &keys, &rec, |_, bytes| vec![bytes.to_vec()]);
+    assert!(
+        shell.stats().dropped.is_empty(),
+        "{:?}",
+        shell.stats().dropped
+    );
+    assert_same_life(&life, &rec);
+}
+
+fn signing_key(agent: AgentId) -> SigningKey {
+    SigningKey::from_bytes(&[agent as u8 + 1; 32])
+}
+
+/// Under attack, a sealed drone lives the life it lived in peace: replays of recorded
+/// rounds 5 s later, envelopes re-sealed in a neighbour's name with the wrong key, a
+/// member's valid frame naming another sender inside, and a member flooding, all at
+/// seeded times, change no broadcast, setpoint, team, region or target of it.
+#[test]
+fn a_sealed_drone_under_replays_forgeries_and_a_flood_lives_the_same_life() {
+    let (s, variant, rec) = frontal_life();
+    let keys = Keys::new(s.swarm_id);
+    let swarm = s.swarm_id;
+    // The scenario's agents, and a spare member (a compromised drone) that floods.
+    let flooder: AgentId = 99;
+    let members: Vec<AgentId> = s.agents.iter().map(|a| a.id).chain([flooder]).collect();
+    let opener = seal::Opener::new(
+        swarm,
+        seal::Channel::Radio,
+        members.iter().map(|&a| (a, signing_key(a).verifying_key())),
+        seal::Freshness::default(),
+        seal::RateLimit::default(),
+    );
+    let seals = transport::Seals {
+        sealer: seal::Sealer::new(swarm, rec.agent, 1, signing_key(rec.agent)),
+        radio: opener,
+        swarm,
+    };
+    let mut shell = shell_for(&s, rec.agent, variant).with_seals(seals);
+    let mut sealers: BTreeMap<AgentId, seal::Sealer> = members
+        .iter()
+        .map(|&a| (a, seal::Sealer::new(swarm, a, 1, signing_key(a))))
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let mut sent: Vec<(f64, Vec<u8>)> = Vec::new();
+    let mut attacks = BTreeMap::<&str, u64>::new();
+    let life = replay(&mut shell, &keys, &rec, |now, bytes| {
+        let sender = wire::peek_sender(bytes, swarm).unwrap();
+        let sent_at = now - 0.01;
+        let sealed = sealers
+            .get_mut(&sender)
+            .unwrap()
+            .seal(seal::Channel::Radio, sent_at, bytes)
+            .unwrap();
+        let mut samples = vec![sealed.clone()];
+        // A recorded round, replayed 5 s (or more) after it was sent.
+        if let Some((_, old)) = sent.iter().rev().find(|(t, _)| now - t >= 5.0)
+            && rng.random_bool(0.3)
+        {
+            samples.push(old.clone());
+            *attacks.entry("replay").or_default() += 1;
+        }
+        // And one replayed within the freshness window, caught by its number.
+        if let Some((_, recent)) = sent
+            .iter()
+            .rev()
+            .find(|(t, _)| (0.2..1.5).contains(&(now - t)))
+            && rng.random_bool(0.3)
+        {
+            samples.push(recent.clone());
+            *attacks.entry("replay_recent").or_default() += 1;
+        }
+        // The round re-sealed in its sender's name by another member's key: the header
+        // is valid, the signature is not its sender's.
+        let forger = members[rng.random_range(0..members.len())];
+        if forger != sender && rng.random_bool(0.3) {
+            let mut forged = seal::Sealer::new(swarm, sender, 2, signing_key(forger));
+            samples.push(forged.seal(seal::Channel::Radio, sent_at, bytes).unwrap());
+            *attacks.entry("forged_signature").or_default() += 1;
+        }
+        // A member speaking for another: its own valid frame around the round.
+        if forger != sender && rng.random_bool(0.3) {
+            let own = sealers.get_mut(&forger).unwrap();
+            samples.push(own.seal(seal::Channel::Radio, sent_at, bytes).unwrap());
+            *attacks.entry("speaks_for_another").or_default() += 1;
+        }
+        // Bursts of a flooding member: valid, fresh, new frames, far over its rate.
+        if rng.random_bool(0.05) {
+            let f = sealers.get_mut(&flooder).unwrap();
+            for _ in 0..500 {
+                samples.push(f.seal(seal::Channel::Radio, now, bytes).unwrap());
+            }
+            *attacks.entry("flood").or_default() += 500;
+        }
+        sent.push((sent_at, sealed));
+        samples
+    });
+    assert_same_life(&life, &rec);
+    let dropped = &shell.stats().dropped;
+    let n = |k: &str| dropped.get(k).copied().unwrap_or(0);
+    // 5 s is past the freshness window: such a replay is refused as stale before its
+    // number is looked at; a recent one by its number.
+    assert_eq!(n("radio/stale"), attacks["replay"], "{dropped:?}");
+    assert_eq!(n("radio/replayed"), attacks["replay_recent"], "{dropped:?}");
+    assert_eq!(n("radio/bad_signature"), attacks["forged_signature"]);
+    // A member's own valid frame opens; the envelope inside names someone else.
+    assert!(n("radio/envelope_sender_mismatch") >= attacks["speaks_for_another"]);
+    assert!(
+        n("radio/rate_limited") > attacks["flood"] / 2,
+        "{dropped:?}"
+    );
+    assert_eq!(
+        n("radio/stale")
+            + n("radio/replayed")
+            + n("radio/bad_signature")
+            + n("radio/envelope_sender_mismatch")
+            + n("radio/rate_limited"),
+        dropped.values().sum::<u64>(),
+        "nothing else was dropped: {dropped:?}"
+    );
 }
 
 #[test]

@@ -474,6 +474,30 @@ pub fn decode(bytes: &[u8], swarm: u32) -> Result<Envelope, WireError> {
     Ok(env)
 }
 
+/// The first fields of every envelope, for [`peek_sender`].
+#[derive(Deserialize)]
+struct Addressed {
+    version: u16,
+    swarm: u32,
+    sender: AgentId,
+}
+
+/// The sender an envelope names, read without decoding the rest: a relay or a
+/// signature check compares it with who really sent the bytes.
+pub fn peek_sender(bytes: &[u8], swarm: u32) -> Result<AgentId, WireError> {
+    let (a, _) = postcard::take_from_bytes::<Addressed>(bytes).map_err(WireError::Malformed)?;
+    if a.version != FORMAT_VERSION {
+        return Err(WireError::WrongVersion { got: a.version });
+    }
+    if a.swarm != swarm {
+        return Err(WireError::WrongSwarm {
+            got: a.swarm,
+            expected: swarm,
+        });
+    }
+    Ok(a.sender)
+}
+
 fn count(what: &'static str, n: usize, max: usize) -> Result<(), WireError> {
     if n > max {
         Err(WireError::TooMany {
@@ -681,6 +705,19 @@ mod tests {
         let env = sample();
         let bytes = encode(&env).unwrap();
         assert_eq!(decode(&bytes, 7).unwrap(), env);
+    }
+
+    #[test]
+    fn the_sender_is_read_without_the_body() {
+        let bytes = encode(&sample()).unwrap();
+        assert_eq!(peek_sender(&bytes, 7), Ok(3));
+        // The body is not read: a cut envelope still names its sender.
+        assert_eq!(peek_sender(&bytes[..4], 7), Ok(3));
+        assert!(matches!(
+            peek_sender(&bytes, 8),
+            Err(WireError::WrongSwarm { .. })
+        ));
+        assert!(matches!(peek_sender(&[], 7), Err(WireError::Malformed(_))));
     }
 
     #[test]

@@ -105,6 +105,18 @@ pub struct Sealer {
     key: SigningKey,
 }
 
+impl std::fmt::Debug for Sealer {
+    /// Never the key.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sealer")
+            .field("swarm", &self.swarm)
+            .field("sender", &self.sender)
+            .field("boot", &self.boot)
+            .field("seq", &self.seq)
+            .finish_non_exhaustive()
+    }
+}
+
 impl Sealer {
     /// `boot` must grow across the sender's restarts (e.g. [`boot_from_system_clock`]).
     pub fn new(swarm: u32, sender: u32, boot: u64, key: SigningKey) -> Self {
@@ -207,6 +219,7 @@ pub struct OpenerStats {
 }
 
 /// Opens the frames of one channel for one receiver (crate documentation).
+#[derive(Debug)]
 pub struct Opener {
     swarm: u32,
     channel: Channel,

@@ -31,7 +31,7 @@ use zenoh::sample::Sample;
 
 use crate::keys::Keys;
 use crate::messages::{self, Clock};
-use crate::shell::{DriverStats, Publication, RadioMode, Shell};
+use crate::shell::{DriverStats, Publication, RadioMode, Seals, Shell};
 
 /// Where the shared time comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -133,6 +133,13 @@ impl Driver {
             config,
             shared: Arc::new(Mutex::new(DriverStats::default())),
         })
+    }
+
+    /// Seals every broadcast and setpoint, and believes only sealed radio messages of the
+    /// swarm's members (see [`crate::shell`]).
+    pub fn with_seals(mut self, seals: Seals) -> Self {
+        self.shell.set_seals(seals);
+        self
     }
 
     /// The driver's counters, updated as it runs.

@@ -20,7 +20,7 @@ pub mod shell;
 
 pub use driver::{ClockSource, Driver, DriverConfig, DriverError, swarm_time};
 pub use session::{SessionError, SessionOverrides};
-pub use shell::{DriverStats, Publication, RadioMode, Shell};
+pub use shell::{DriverStats, Publication, RadioMode, Seals, Shell};
 
 /// Logs of a peer binary to standard error, filtered by `RUST_LOG` (default: info, and
 /// Zenoh's own at warn).

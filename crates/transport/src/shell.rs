@@ -7,12 +7,19 @@
 //! dropped; radio bytes are the agent's to decode, and it counts its own drops), hands
 //! the [`onboard::Onboard`] core its inputs, and encodes the core's setpoints and
 //! telemetry for their keys.
+//!
+//! With [`Seals`] it is also where the drone's trust begins and ends: every broadcast and
+//! setpoint leaves sealed with the drone's key, and a radio message reaches the core only
+//! if it opens (crate `seal`: signed by a member of the swarm, fresh, new, within its
+//! sender's rate) and the envelope inside names the sender that signed it. Everything
+//! refused is counted as `radio/<reason>`.
 
 use std::collections::{BTreeMap, BTreeSet};
 
 use geom::{ConvexPolytope3, Vec3};
 use onboard::{Input, Onboard, Output, Stopwatch, WallStopwatch};
-use protocol::{AgentId, Event, Time};
+use protocol::{AgentId, Event, Time, wire};
+use seal::{Channel, Opener, Sealer};
 use tracing::{info, trace};
 
 use crate::keys::Keys;
@@ -25,6 +32,15 @@ pub enum RadioMode {
     Emulated,
     /// Hardware: receive every other agent's `radio/<id>/out` directly.
     Direct,
+}
+
+/// The drone's seals: its own key for what it sends, the swarm's keys for the radio
+/// messages it receives.
+pub struct Seals {
+    pub sealer: Sealer,
+    pub radio: Opener,
+    /// The swarm id the envelopes inside must name.
+    pub swarm: u32,
 }
 
 /// What the shell wants published.
@@ -73,6 +89,7 @@ pub struct Shell<S: Stopwatch = WallStopwatch> {
     stats: DriverStats,
     shapes: Vec<ConvexPolytope3>,
     outbox: Vec<Publication>,
+    seals: Option<Seals>,
 }
 
 impl<S: Stopwatch> Shell<S> {
@@ -85,7 +102,22 @@ impl<S: Stopwatch> Shell<S> {
             stats: DriverStats::default(),
             shapes: Vec::new(),
             outbox: Vec::new(),
+            seals: None,
         }
+    }
+
+    /// Seals what the drone sends and opens what it receives (module doc).
+    pub fn with_seals(mut self, seals: Seals) -> Self {
+        self.set_seals(seals);
+        self
+    }
+
+    pub fn set_seals(&mut self, seals: Seals) {
+        self.seals = Some(seals);
+    }
+
+    pub fn is_sealed(&self) -> bool {
+        self.seals.is_some()
     }
 
     pub fn id(&self) -> AgentId {
@@ -143,12 +175,25 @@ impl<S: Stopwatch> Shell<S> {
             return self.drop_input("radio", "no_clock");
         };
         self.stats.messages_in += 1;
-        self.core.handle(Input::Radio {
-            now,
-            from,
-            bytes: payload,
-        });
-        self.drain();
+        let (from, bytes) = match &mut self.seals {
+            None => (from, payload),
+            Some(seals) => {
+                // In direct mode the key says who sent it (access control lets only
+                // that agent publish it); through the emulator nobody vouches.
+                let opened = match seals.radio.open(payload, now, from) {
+                    Ok(opened) => opened,
+                    Err(e) => return self.drop_input("radio", e.reason()),
+                };
+                let sender = opened.header.sender;
+                // A member must not speak for another inside its own frame.
+                if wire::peek_sender(opened.payload, seals.swarm).ok() != Some(sender) {
+                    return self.drop_input("radio", "envelope_sender_mismatch");
+                }
+                (Some(sender), opened.payload)
+            }
+        };
+        self.core.handle(Input::Radio { now, from, bytes });
+        self.drain(now);
     }
 
     /// A sample on `world/pose/*`.
@@ -172,7 +217,7 @@ impl<S: Stopwatch> Shell<S> {
             now,
             poses: &[(agent, pose)],
         });
-        self.drain();
+        self.drain(now);
     }
 
     /// A sample on `world/sensed/<id>`.
@@ -196,7 +241,7 @@ impl<S: Stopwatch> Shell<S> {
             obstacles: &sensed.obstacles,
             shapes: &self.shapes,
         });
-        self.drain();
+        self.drain(now);
     }
 
     /// A sample on `ref/*`: taken if it is for all or for the drone's team.
@@ -229,7 +274,7 @@ impl<S: Stopwatch> Shell<S> {
             now,
             reference: &update.reference,
         });
-        self.drain();
+        self.drain(now);
     }
 
     /// The time has passed [`Self::poll_timeout`] (or any time: a tick before it does
@@ -237,7 +282,7 @@ impl<S: Stopwatch> Shell<S> {
     pub fn on_tick(&mut self, now: Time) {
         self.stats.ticks += 1;
         self.core.handle(Input::Tick { now });
-        self.drain();
+        self.drain(now);
     }
 
     /// Ticks the core once if anything is due at `now` (one requested wake-up, or the
@@ -252,17 +297,25 @@ impl<S: Stopwatch> Shell<S> {
         true
     }
 
-    fn drain(&mut self) {
+    /// Queues what the core produced at `now`.
+    fn drain(&mut self, now: Time) {
         while let Some(out) = self.core.poll_output() {
             match out {
                 Output::Broadcast(bytes) => {
                     self.stats.messages_out += 1;
+                    let Some(bytes) = self.sealed(Channel::Radio, now, bytes) else {
+                        continue;
+                    };
                     self.outbox.push(Publication::Radio(bytes));
                 }
                 Output::Setpoint(setpoint) => {
                     self.stats.setpoints += 1;
-                    self.outbox
-                        .push(Publication::Setpoint(messages::encode(&setpoint)));
+                    let Some(bytes) =
+                        self.sealed(Channel::Setpoint, now, messages::encode(&setpoint))
+                    else {
+                        continue;
+                    };
+                    self.outbox.push(Publication::Setpoint(bytes));
                 }
                 Output::Telemetry(mut telemetry) => {
                     for (what, n) in &self.dropped {
@@ -279,6 +332,22 @@ impl<S: Stopwatch> Shell<S> {
                 // A real-time shell sleeps until `poll_timeout`; telemetry carries the
                 // compute time.
                 Output::WakeAt(_) | Output::Iteration { .. } => {}
+            }
+        }
+    }
+
+    /// `bytes` sealed on `channel`, or as they are without seals; `None` (counted) if
+    /// they cannot be sealed.
+    fn sealed(&mut self, channel: Channel, now: Time, bytes: Vec<u8>) -> Option<Vec<u8>> {
+        let Some(seals) = &mut self.seals else {
+            return Some(bytes);
+        };
+        let mut out = Vec::with_capacity(bytes.len() + seal::OVERHEAD);
+        match seals.sealer.seal_into(channel, now, &bytes, &mut out) {
+            Ok(()) => Some(out),
+            Err(e) => {
+                self.drop_input(channel.name(), e.reason());
+                None
             }
         }
     }

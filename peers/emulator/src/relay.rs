@@ -42,6 +42,11 @@ pub struct RelayCounters {
     pub malformed: u64,
     /// Envelopes whose sender is not the agent of the key they came on.
     pub wrong_sender: u64,
+    /// Broadcasts over their sender's rate ([`seal::RateLimit`]), dropped before anything
+    /// else is read: a flooding agent does not reach its neighbours.
+    pub rate_limited: u64,
+    /// In a closed swarm: broadcasts that were not sealed by their agent, fresh and new.
+    pub unsealed: u64,
     /// Samples on a key without an agent id.
     pub bad_key: u64,
     /// Undecodable or non-finite poses.
@@ -155,6 +160,10 @@ pub struct Relay {
     counters: RelayCounters,
     /// Scratch: the positions of the current broadcast.
     scratch: Vec<(NodeId, Vec3)>,
+    /// Every agent's broadcasts, held to a rate.
+    limiter: seal::RateLimiter,
+    /// In a closed swarm, opens every broadcast before it goes on the air.
+    opener: Option<seal::Opener>,
 }
 
 impl Relay {
@@ -168,7 +177,16 @@ impl Relay {
             poses: BTreeMap::new(),
             counters: RelayCounters::default(),
             scratch: Vec::new(),
+            limiter: seal::RateLimiter::new(seal::RateLimit::default()),
+            opener: None,
         })
+    }
+
+    /// Relays only broadcasts sealed by their own agent, fresh and new (crate `seal`);
+    /// what it relays is the sealed frame, untouched, for the receivers to open again.
+    pub fn with_opener(mut self, opener: seal::Opener) -> Self {
+        self.opener = Some(opener);
+        self
     }
 
     pub fn keys(&self) -> &Keys {
@@ -225,12 +243,27 @@ impl Relay {
             self.counters.bad_key += 1;
             return;
         };
-        if bytes.len() > wire::MAX_MESSAGE_BYTES {
+        if !self.limiter.try_take(agent, now) {
+            self.counters.rate_limited += 1;
+            return;
+        }
+        if bytes.len() > wire::MAX_MESSAGE_BYTES + seal::OVERHEAD {
             self.counters.oversized += 1;
             debug!(agent, len = bytes.len(), "oversized radio payload dropped");
             return;
         }
-        match wire::decode(bytes, self.swarm_id) {
+        let envelope = match &mut self.opener {
+            None => bytes,
+            Some(opener) => match opener.open(bytes, now, Some(agent)) {
+                Ok(opened) => opened.payload,
+                Err(e) => {
+                    self.counters.unsealed += 1;
+                    debug!(agent, error = %e, "unsealed radio payload dropped");
+                    return;
+                }
+            },
+        };
+        match wire::decode(envelope, self.swarm_id) {
             Ok(env) if env.sender == agent => {}
             Ok(env) => {
                 self.counters.wrong_sender += 1;
@@ -369,7 +402,7 @@ impl Relay {
                 Ok(sample) = out_sub.recv_async() => {
                     let now = self.now(Instant::now());
                     let payload = sample.payload();
-                    if payload.len() > wire::MAX_MESSAGE_BYTES {
+                    if payload.len() > wire::MAX_MESSAGE_BYTES + seal::OVERHEAD {
                         // Counted without copying the payload.
                         self.counters.received += 1;
                         self.counters.oversized += 1;
@@ -482,5 +515,103 @@ mod tests {
         let t = tb.now(start + Duration::from_millis(1500));
         assert!((t - 11.0).abs() < 1e-9);
         assert_eq!(tb.wall_at(12.0), Some(start + Duration::from_secs(2)));
+    }
+
+    fn envelope(sender: u32) -> Vec<u8> {
+        wire::encode(&wire::Envelope {
+            version: wire::FORMAT_VERSION,
+            swarm: 5,
+            sender,
+            team: protocol::TeamId(1),
+            epoch: 1,
+            round: 0,
+            body: wire::Body::default(),
+        })
+        .unwrap()
+    }
+
+    fn key(agent: u32) -> ed25519_dalek::SigningKey {
+        ed25519_dalek::SigningKey::from_bytes(&[agent as u8 + 1; 32])
+    }
+
+    /// Two agents side by side, agent 1 listening.
+    fn relay(opener: Option<seal::Opener>) -> Relay {
+        let mut relay = Relay::new(RelayConfig {
+            swarm_id: 5,
+            radio: RadioConfig::default(),
+            faults: vec![],
+            seed: 1,
+        })
+        .unwrap();
+        if let Some(o) = opener {
+            relay = relay.with_opener(o);
+        }
+        for (id, x) in [(0, 0.0), (1, 1.0)] {
+            let pose = Pose {
+                time: 0.0,
+                position: Vec3::new(x, 0.0, 1.0),
+                velocity: Vec3::zeros(),
+            };
+            relay.on_pose(&relay.keys().pose(id), &messages::encode(&pose));
+        }
+        relay
+    }
+
+    fn delivered(relay: &mut Relay) -> Vec<Vec<u8>> {
+        std::iter::from_fn(|| relay.poll_delivery(1.0))
+            .map(|d| d.bytes.to_vec())
+            .collect()
+    }
+
+    #[test]
+    fn a_closed_swarm_relays_only_frames_sealed_by_the_agent_of_their_key() {
+        let opener = seal::Opener::new(
+            5,
+            seal::Channel::Radio,
+            [(0, key(0).verifying_key()), (1, key(1).verifying_key())],
+            seal::Freshness::default(),
+            seal::RateLimit::default(),
+        );
+        let mut relay = relay(Some(opener));
+        let out0 = relay.keys().radio_out(0);
+        let mut own = seal::Sealer::new(5, 0, 1, key(0));
+        let sealed = own.seal(seal::Channel::Radio, 0.5, &envelope(0)).unwrap();
+        relay.on_radio_out(0.5, &out0, &sealed);
+        // Unsealed, sealed with agent 1's key in agent 0's name, and agent 1's own
+        // valid frame on agent 0's key: none goes on the air.
+        relay.on_radio_out(0.5, &out0, &envelope(0));
+        let mut forger = seal::Sealer::new(5, 0, 9, key(1));
+        let forged = forger
+            .seal(seal::Channel::Radio, 0.5, &envelope(0))
+            .unwrap();
+        relay.on_radio_out(0.5, &out0, &forged);
+        let mut other = seal::Sealer::new(5, 1, 1, key(1));
+        let foreign = other.seal(seal::Channel::Radio, 0.5, &envelope(1)).unwrap();
+        relay.on_radio_out(0.5, &out0, &foreign);
+        // The replay of the good one.
+        relay.on_radio_out(0.6, &out0, &sealed);
+        let got = delivered(&mut relay);
+        assert_eq!(
+            got,
+            vec![sealed],
+            "the sealed frame, untouched, and only it"
+        );
+        assert_eq!(relay.counters().unsealed, 4);
+        assert_eq!(relay.counters().relayed, 1);
+    }
+
+    #[test]
+    fn a_flooding_agent_is_held_to_its_rate_before_anything_is_read() {
+        let mut relay = relay(None);
+        let out0 = relay.keys().radio_out(0);
+        let bytes = envelope(0);
+        let limit = seal::RateLimit::default();
+        // 10 000 broadcasts in one second.
+        for i in 0..10_000 {
+            relay.on_radio_out(f64::from(i) * 1e-4, &out0, &bytes);
+        }
+        let c = relay.counters();
+        assert!(c.relayed as f64 <= limit.burst + limit.rate + 1.0, "{c:?}");
+        assert_eq!(c.relayed + c.rate_limited, 10_000);
     }
 }

@@ -126,6 +126,10 @@ pub struct Record {
     pub collisions: Collisions,
     pub setpoints: u64,
     pub malformed_setpoints: u64,
+    /// Sealed setpoints refused, by reason (a closed swarm only: forged, replayed,
+    /// stale, from the wrong agent).
+    #[serde(default)]
+    pub refused_setpoints: BTreeMap<String, u64>,
     /// Planner instants at which some driven drone's setpoint had not come within
     /// [`SETPOINT_WAIT`].
     pub setpoint_waits_expired: u64,
@@ -204,6 +208,8 @@ pub struct WorldPeer {
     setpoints: u64,
     malformed: u64,
     setpoint_waits_expired: u64,
+    /// Opens sealed setpoints; without it setpoints are taken as they come.
+    setpoint_opener: Option<seal::Opener>,
     samples: Vec<Sample>,
     /// Steps done so far: the time is `step * dt`.
     step: u64,
@@ -285,6 +291,7 @@ impl WorldPeer {
             setpoints: 0,
             malformed: 0,
             setpoint_waits_expired: 0,
+            setpoint_opener: None,
             samples: Vec::new(),
             step: 0,
             lateness_ms: Vec::new(),
@@ -303,10 +310,36 @@ impl WorldPeer {
         self.step as f64 * self.dt
     }
 
+    /// Flies a drone only by setpoints sealed by its own agent, fresh and new (crate
+    /// `seal`); others are counted by [`seal::SealError::reason`] and dropped.
+    pub fn with_setpoint_opener(mut self, opener: seal::Opener) -> Self {
+        self.setpoint_opener = Some(opener);
+        self
+    }
+
+    /// Sealed setpoints refused so far, by reason (empty without an opener).
+    pub fn refused_setpoints(&self) -> BTreeMap<&'static str, u64> {
+        self.setpoint_opener
+            .as_ref()
+            .map(|o| o.stats().refused.clone())
+            .unwrap_or_default()
+    }
+
     /// A sample on `cmd/<agent>/setpoint`, received now.
     pub fn on_setpoint(&mut self, key: &str, bytes: &[u8]) {
         let now = self.time();
-        let index = self.keys.agent_of(key).and_then(|a| self.index_of.get(&a));
+        let agent = self.keys.agent_of(key);
+        let bytes = match &mut self.setpoint_opener {
+            None => bytes,
+            Some(opener) => match opener.open(bytes, now, agent) {
+                Ok(opened) => opened.payload,
+                Err(e) => {
+                    debug!(key, error = %e, "sealed setpoint refused");
+                    return;
+                }
+            },
+        };
+        let index = agent.and_then(|a| self.index_of.get(&a));
         let decoded = messages::decode::<Setpoint>(bytes)
             .and_then(|s| s.check().map(|()| s).map_err(Into::into));
         match (index, decoded) {
@@ -422,6 +455,11 @@ impl WorldPeer {
             collisions: self.collisions.counts(),
             setpoints: self.setpoints,
             malformed_setpoints: self.malformed,
+            refused_setpoints: self
+                .refused_setpoints()
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), v))
+                .collect(),
             setpoint_waits_expired: self.setpoint_waits_expired,
             lateness: Lateness::of(&self.lateness_ms, self.period().as_secs_f64() * 1e3),
             cpu_at_clock_start: self.cpu_at_clock_start,
@@ -621,6 +659,7 @@ mod tests {
             },
             setpoints: 10,
             malformed_setpoints: 1,
+            refused_setpoints: BTreeMap::from([("replayed".to_string(), 3)]),
             setpoint_waits_expired: 0,
             lateness: Lateness::of(&[0.5, 12.0], 10.0),
             cpu_at_clock_start: None,
@@ -638,5 +677,89 @@ mod tests {
         };
         let json = serde_json::to_string(&record).unwrap();
         assert_eq!(serde_json::from_str::<Record>(&json).unwrap(), record);
+    }
+
+    #[test]
+    fn a_closed_world_flies_a_drone_only_by_its_own_agents_fresh_sealed_setpoints() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let text =
+            std::fs::read_to_string(root.join("configs/scenarios/thesis-static.toml")).unwrap();
+        let scenario = Scenario::from_toml_str(&text).unwrap();
+        let swarm = scenario.swarm_id;
+        let key = |a: u32| ed25519_dalek::SigningKey::from_bytes(&[a as u8 + 1; 32]);
+        let opener = seal::Opener::new(
+            swarm,
+            seal::Channel::Setpoint,
+            scenario
+                .agents
+                .iter()
+                .map(|a| (a.id, key(a.id).verifying_key())),
+            seal::Freshness::default(),
+            seal::RateLimit::default(),
+        );
+        let config = WorldConfig {
+            variant: 0,
+            seed: 1,
+            time_scale: 1.0,
+            duration: None,
+            swarm_id: None,
+            pose_rate: None,
+        };
+        let mut world = WorldPeer::new(scenario, config)
+            .unwrap()
+            .with_setpoint_opener(opener);
+        let key0 = world.keys().setpoint(0);
+        let setpoint = |time: f64, vx: f64| {
+            messages::encode(&Setpoint {
+                time,
+                velocity: Vec3::new(vx, 0.0, 0.0),
+                target: None,
+            })
+        };
+        let mut agent0 = seal::Sealer::new(swarm, 0, 1, key(0));
+        let recorded = agent0
+            .seal(seal::Channel::Setpoint, 0.0, &setpoint(0.0, 1.0))
+            .unwrap();
+        world.on_setpoint(&key0, &recorded);
+        assert_eq!(world.drones[0].setpoint.map(|(v, _)| v.x), Some(1.0));
+        // Agent 0 hovers; then the recorded setpoint comes again, 5 s later.
+        for _ in 0..500 {
+            world.step();
+        }
+        let now = world.time();
+        let hover = agent0
+            .seal(seal::Channel::Setpoint, now, &setpoint(now, 0.0))
+            .unwrap();
+        world.on_setpoint(&key0, &hover);
+        world.on_setpoint(&key0, &recorded);
+        // Agent 1's valid setpoint on agent 0's key, an unsealed one, and one sealed in
+        // agent 0's name with agent 1's key.
+        let mut agent1 = seal::Sealer::new(swarm, 1, 1, key(1));
+        world.on_setpoint(
+            &key0,
+            &agent1
+                .seal(seal::Channel::Setpoint, now, &setpoint(now, 3.0))
+                .unwrap(),
+        );
+        world.on_setpoint(&key0, &setpoint(now, 3.0));
+        let mut forger = seal::Sealer::new(swarm, 0, 2, key(1));
+        world.on_setpoint(
+            &key0,
+            &forger
+                .seal(seal::Channel::Setpoint, now, &setpoint(now, 3.0))
+                .unwrap(),
+        );
+        assert_eq!(world.drones[0].setpoint.map(|(v, _)| v.x), Some(0.0));
+        let refused = world.refused_setpoints();
+        assert_eq!(
+            refused,
+            BTreeMap::from([
+                ("bad_signature", 1),
+                ("sender_mismatch", 1),
+                ("stale", 1),
+                ("unsealed", 1)
+            ])
+        );
+        assert_eq!(world.setpoints, 2);
     }
 }
