@@ -61,6 +61,13 @@ pub enum GatewayError {
     Session(#[from] transport::SessionError),
 }
 
+fn decode_setpoint(bytes: &[u8]) -> Input {
+    match messages::decode::<Setpoint>(bytes) {
+        Ok(s) => Input::Setpoint(s),
+        Err(_) => Input::Rejected,
+    }
+}
+
 /// The swarm's time of a local instant: seconds since the epoch when there is one, the
 /// gateway's own seconds otherwise.
 fn swarm_now(epoch: Option<u64>, start: Instant, local: f64) -> f64 {
@@ -233,6 +240,18 @@ pub async fn run(
     session: &zenoh::Session,
     shutdown: impl Future<Output = ()>,
 ) -> Result<GatewayState, GatewayError> {
+    run_sealed(setup, session, None, shutdown).await
+}
+
+/// [`run`], in a closed swarm: the vehicle is flown only by setpoints sealed by its own
+/// agent, fresh and new (crate `seal`, on the swarm's clock); the others are rejected
+/// and counted as the undecodable ones are.
+pub async fn run_sealed(
+    setup: GatewaySetup,
+    session: &zenoh::Session,
+    setpoint_opener: Option<seal::Opener>,
+    shutdown: impl Future<Output = ()>,
+) -> Result<GatewayState, GatewayError> {
     let keys = Keys::new(setup.swarm_id);
     let agent = setup.agent;
     let url = setup.mavlink.url.clone();
@@ -251,12 +270,26 @@ pub async fn run(
     let (out_tx, mut out_rx) = mpsc::channel::<Output>(256);
 
     let t = tx.clone();
+    let opener = setpoint_opener.map(std::sync::Mutex::new);
+    let (epoch, started) = (setup.epoch_unix_s, Instant::now());
     let _setpoints = session
         .declare_subscriber(keys.setpoint(agent))
         .callback(move |sample| {
-            let input = match messages::decode::<Setpoint>(&sample.payload().to_bytes()) {
-                Ok(s) => Input::Setpoint(s),
-                Err(_) => Input::Rejected,
+            let bytes = sample.payload().to_bytes();
+            let input = match &opener {
+                None => decode_setpoint(&bytes),
+                Some(opener) => {
+                    let now = swarm_now(epoch, started, started.elapsed().as_secs_f64());
+                    // A poisoned lock only means another callback panicked.
+                    let mut opener = opener.lock().unwrap_or_else(|e| e.into_inner());
+                    match opener.open(&bytes, now, Some(agent)) {
+                        Ok(opened) => decode_setpoint(opened.payload),
+                        Err(e) => {
+                            tracing::debug!(error = %e, "sealed setpoint refused");
+                            Input::Rejected
+                        }
+                    }
+                }
             };
             let _ = t.try_send(input);
         })
