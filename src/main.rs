@@ -106,6 +106,10 @@ enum Command {
     },
     /// One live fault for the radio emulator of a running swarm (partition, heal, loss, crash, restart).
     Fault(cmd::fault::FaultArgs),
+    /// Credentials of a closed swarm: a CA, a certificate and a signing key for every
+    /// agent, the world, the emulator, the gateways and the operator, and the
+    /// access-control list (README "A closed swarm").
+    Keys(cmd::keys::KeysArgs),
     /// Medians of the hot paths in microseconds, measured in-process.
     Bench {
         /// Print one JSON object instead of a table.
@@ -134,6 +138,7 @@ fn main() -> ExitCode {
             motion: motion.map(Into::into),
         }),
         Command::Fault(args) => cmd::fault::run(&args),
+        Command::Keys(args) => cmd::keys::run(&args),
         Command::Report { dir } => cmd::report::run(&dir),
         Command::Run {
             scenario,

@@ -159,6 +159,7 @@ async fn observer(endpoint: &str) -> Session {
     let overrides = SessionOverrides {
         listen: vec![],
         connect: vec![endpoint.to_string()],
+        credentials: None,
     };
     session::open(&repo().join("configs/zenoh/loopback.json5"), &overrides)
         .await

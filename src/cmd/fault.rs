@@ -26,6 +26,10 @@ pub struct FaultArgs {
     /// Seconds to wait for the emulator's reply.
     #[arg(long, global = true, default_value_t = 5.0)]
     timeout: f64,
+    /// The credentials directory of a closed swarm (`swarm keys`); the peer is the
+    /// `operator`, the only identity the emulator answers.
+    #[arg(long, global = true)]
+    credentials: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -98,6 +102,10 @@ async fn send(args: &FaultArgs, command: &FaultCommand) -> anyhow::Result<String
     let overrides = SessionOverrides {
         listen: Vec::new(),
         connect: args.connect.clone(),
+        credentials: args
+            .credentials
+            .clone()
+            .map(|dir| (dir, access::Identity::Operator)),
     };
     let session = transport::session::open(&args.zenoh_config, &overrides).await?;
     let key = Keys::new(args.swarm_id).emulator_fault();

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod bench_formation;
 pub mod fault;
 pub mod formation;
+pub mod keys;
 pub mod progress;
 pub mod region;
 pub mod report;

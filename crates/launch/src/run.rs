@@ -268,6 +268,7 @@ impl<'a> Launcher<'a> {
         let overrides = SessionOverrides {
             listen: Vec::new(),
             connect: vec![endpoint.to_string()],
+            credentials: None,
         };
         let open = transport::session::open(&self.options.zenoh_config, &overrides);
         tokio::time::timeout(STARTUP, open)

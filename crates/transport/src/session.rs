@@ -1,5 +1,6 @@
 //! Opening a Zenoh session from one of the JSON5 files in `configs/zenoh/`, with the
-//! endpoints given on the command line replacing the file's.
+//! endpoints given on the command line replacing the file's, and, in a closed swarm, the
+//! peer's credentials (`--credentials DIR`, see the `access` crate).
 
 use std::path::{Path, PathBuf};
 
@@ -14,6 +15,10 @@ pub struct SessionOverrides {
     pub listen: Vec<String>,
     /// Replaces `connect/endpoints` when not empty.
     pub connect: Vec<String>,
+    /// The credentials directory made by `swarm keys` and the peer's identity in it:
+    /// mutual TLS and the swarm's access-control list ([`access::apply`]), after the
+    /// endpoints are replaced.
+    pub credentials: Option<(PathBuf, access::Identity)>,
 }
 
 #[derive(Debug, Error)]
@@ -25,6 +30,13 @@ pub enum SessionError {
         key: &'static str,
         value: String,
         reason: String,
+    },
+    #[error("credentials of {who} in {dir}")]
+    Credentials {
+        dir: PathBuf,
+        who: access::Identity,
+        #[source]
+        source: access::AccessError,
     },
     #[error("opening the zenoh session: {0}")]
     Open(String),
@@ -40,7 +52,7 @@ pub fn load_config(path: &Path, overrides: &SessionOverrides) -> Result<Config, 
     Ok(config)
 }
 
-/// Applies `overrides` to `config`.
+/// Applies `overrides` to `config`: the endpoints, then the credentials.
 pub fn apply_overrides(
     config: &mut Config,
     overrides: &SessionOverrides,
@@ -60,6 +72,13 @@ pub fn apply_overrides(
                 value: value.clone(),
                 reason: e.to_string(),
             })?;
+    }
+    if let Some((dir, who)) = &overrides.credentials {
+        access::apply(config, dir, who).map_err(|source| SessionError::Credentials {
+            dir: dir.clone(),
+            who: *who,
+            source,
+        })?;
     }
     Ok(())
 }
@@ -103,6 +122,7 @@ mod tests {
         let overrides = SessionOverrides {
             listen: vec!["tcp/127.0.0.1:0".into()],
             connect: vec!["tcp/127.0.0.1:7447".into()],
+            credentials: None,
         };
         for name in ["loopback.json5", "lan.json5", "multi-host.json5"] {
             let config = load_config(&config_dir().join(name), &overrides)
@@ -124,6 +144,38 @@ mod tests {
     }
 
     #[test]
+    fn the_secure_configs_load_with_credentials_and_refuse_plain_endpoints() {
+        let swarm = access::Swarm::new(7, &[0, 1], &[]).unwrap();
+        let creds = access::TempCredentials::new(&swarm).unwrap();
+        let who = access::Identity::Agent(1);
+        for name in ["secure.json5", "secure-multi-host.json5"] {
+            let overrides = SessionOverrides {
+                listen: vec![],
+                connect: vec!["tls/127.0.0.1:7447".into()],
+                credentials: Some((creds.path().to_path_buf(), who)),
+            };
+            let config = load_config(&config_dir().join(name), &overrides)
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(config.get_json("mode").unwrap(), "\"peer\"", "{name}");
+            assert_eq!(config.get_json("transport/link/tx/lease").unwrap(), "1000");
+            assert_eq!(
+                config.get_json("transport/link/tls/enable_mtls").unwrap(),
+                "true"
+            );
+            assert_eq!(config.get_json("access_control/enabled").unwrap(), "true");
+            let plain = SessionOverrides {
+                connect: vec!["tcp/127.0.0.1:7447".into()],
+                ..overrides
+            };
+            let refused = load_config(&config_dir().join(name), &plain);
+            assert!(
+                matches!(refused, Err(SessionError::Credentials { .. })),
+                "{name}: {refused:?}"
+            );
+        }
+    }
+
+    #[test]
     fn a_missing_file_and_a_bad_endpoint_are_typed_errors() {
         let missing = load_config(Path::new("/nonexistent/zenoh.json5"), &Default::default());
         assert!(matches!(missing, Err(SessionError::Config { .. })));
@@ -133,6 +185,7 @@ mod tests {
             &SessionOverrides {
                 listen: vec!["not an endpoint".into()],
                 connect: vec![],
+                credentials: None,
             },
         );
         assert!(matches!(bad, Err(SessionError::Override { .. })), "{bad:?}");

@@ -41,6 +41,7 @@ async fn open_hub() -> (Session, u16) {
     let overrides = SessionOverrides {
         listen: vec![endpoint(port)],
         connect: vec![],
+        credentials: None,
     };
     let s = session::open(&loopback_config(), &overrides)
         .await
@@ -53,6 +54,7 @@ async fn open_peer(hub: u16) -> Session {
     let overrides = SessionOverrides {
         listen: vec![],
         connect: vec![endpoint(hub)],
+        credentials: None,
     };
     session::open(&loopback_config(), &overrides)
         .await

@@ -72,6 +72,11 @@ struct Args {
     /// Endpoint to connect to (repeatable), replacing the config's.
     #[arg(long)]
     connect: Vec<String>,
+    /// The credentials directory made by `swarm keys` (mutual TLS and the swarm's
+    /// access-control list; needs a tls/ Zenoh config such as configs/zenoh/secure.json5).
+    /// The peer is `agent-<id>`.
+    #[arg(long)]
+    credentials: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -134,6 +139,9 @@ async fn main() -> Result<()> {
     let overrides = SessionOverrides {
         listen: args.listen,
         connect: args.connect,
+        credentials: args
+            .credentials
+            .map(|dir| (dir, access::Identity::Agent(id))),
     };
     let session = transport::session::open(&args.zenoh_config, &overrides).await?;
     info!(agent = id, config = %name, zid = %session.zid(), "session open");

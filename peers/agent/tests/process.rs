@@ -30,6 +30,7 @@ async fn open_hub() -> (Session, u16) {
     let overrides = SessionOverrides {
         listen: vec![format!("tcp/127.0.0.1:{port}")],
         connect: vec![],
+        credentials: None,
     };
     let s = session::open(&repo().join("configs/zenoh/loopback.json5"), &overrides)
         .await

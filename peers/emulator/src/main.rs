@@ -34,6 +34,11 @@ struct Cli {
     /// Endpoints to connect to instead of the configuration's (e.g. the simulator's).
     #[arg(long)]
     connect: Vec<String>,
+    /// The credentials directory made by `swarm keys` (mutual TLS and the swarm's
+    /// access-control list; needs a tls/ Zenoh config such as configs/zenoh/secure.json5).
+    /// The peer is `emulator`.
+    #[arg(long)]
+    credentials: Option<PathBuf>,
     /// Swarm id of the keys instead of the scenario's.
     #[arg(long)]
     swarm_id: Option<u32>,
@@ -74,6 +79,10 @@ async fn main() -> anyhow::Result<()> {
     let overrides = SessionOverrides {
         listen: cli.listen.clone(),
         connect: cli.connect.clone(),
+        credentials: cli
+            .credentials
+            .clone()
+            .map(|dir| (dir, access::Identity::Emulator)),
     };
     let session = transport::session::open(&cli.zenoh_config, &overrides).await?;
     let report = relay.run(&session, transport::shutdown_signal()).await?;

@@ -78,14 +78,21 @@ struct ZenohArgs {
     /// Endpoint to connect to (repeatable), replacing the config's.
     #[arg(long, global = true)]
     connect: Vec<String>,
+    /// The credentials directory made by `swarm keys` (mutual TLS and the swarm's
+    /// access-control list; needs a tls/ Zenoh config such as configs/zenoh/secure.json5).
+    /// The peer is `gateway-<agent> for `run`, operator for `emergency``.
+    #[arg(long, global = true)]
+    credentials: Option<PathBuf>,
 }
 
 impl ZenohArgs {
-    async fn open(self) -> Result<zenoh::Session> {
+    /// Opens the session as `who` (with `--credentials`).
+    async fn open(self, who: access::Identity) -> Result<zenoh::Session> {
         let path = self.zenoh_config.context("--zenoh-config FILE is needed")?;
         let overrides = SessionOverrides {
             listen: self.listen,
             connect: self.connect,
+            credentials: self.credentials.map(|dir| (dir, who)),
         };
         Ok(transport::session::open(&path, &overrides).await?)
     }
@@ -123,7 +130,7 @@ async fn main() -> Result<()> {
                 );
                 return Ok(());
             }
-            let session = zenoh.open().await?;
+            let session = zenoh.open(access::Identity::Gateway(setup.agent)).await?;
             let state =
                 swarm_gateway::run::run(setup, &session, transport::shutdown_signal()).await;
             session
@@ -145,7 +152,7 @@ async fn main() -> Result<()> {
                 EmergencyCmd::Cut { agent } => (keys.emergency(agent), Emergency::MotorCut),
                 EmergencyCmd::LandAll => (keys.emergency_all(), Emergency::Land),
             };
-            let session = zenoh.open().await?;
+            let session = zenoh.open(access::Identity::Operator).await?;
             // Repeated for a second, so that a gateway the mesh reaches late still hears it.
             for _ in 0..10 {
                 session

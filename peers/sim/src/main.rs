@@ -33,6 +33,11 @@ struct Cli {
     /// Endpoints to connect to instead of the configuration's.
     #[arg(long)]
     connect: Vec<String>,
+    /// The credentials directory made by `swarm keys` (mutual TLS and the swarm's
+    /// access-control list; needs a tls/ Zenoh config such as configs/zenoh/secure.json5).
+    /// The peer is `world`.
+    #[arg(long)]
+    credentials: Option<PathBuf>,
     /// Simulated seconds per wall second.
     #[arg(long, default_value_t = 1.0)]
     time_scale: f64,
@@ -86,6 +91,10 @@ async fn main() -> anyhow::Result<()> {
     let overrides = SessionOverrides {
         listen: cli.listen.clone(),
         connect: cli.connect.clone(),
+        credentials: cli
+            .credentials
+            .clone()
+            .map(|dir| (dir, access::Identity::World)),
     };
     let session = transport::session::open(&cli.zenoh_config, &overrides).await?;
     let shutdown = transport::shutdown_signal();
