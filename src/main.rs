@@ -63,13 +63,19 @@ enum Command {
         /// With --zenoh: simulated seconds per wall second.
         #[arg(long, default_value_t = 1.0, requires = "zenoh")]
         time_scale: f64,
-        /// With --zenoh: the Zenoh configuration of every peer.
-        #[arg(
-            long,
-            default_value = "configs/zenoh/loopback.json5",
-            requires = "zenoh"
-        )]
-        zenoh_config: PathBuf,
+        /// With --zenoh: the Zenoh configuration of every peer (default
+        /// configs/zenoh/loopback.json5, or configs/zenoh/secure.json5 with --secure).
+        #[arg(long, requires = "zenoh")]
+        zenoh_config: Option<PathBuf>,
+        /// With --zenoh: a closed swarm. Every peer joins over mutual TLS with its own
+        /// certificate, under access control generated from the scenario, and seals its
+        /// radio broadcasts and setpoints; credentials are made for the run unless
+        /// --credentials names a directory made by `swarm keys`.
+        #[arg(long, requires = "zenoh")]
+        secure: bool,
+        /// With --secure: the credentials directory (`swarm keys`) instead of new ones.
+        #[arg(long, requires = "secure")]
+        credentials: Option<PathBuf>,
         /// With --zenoh: a fixed radio latency (s) instead of the scenario's, e.g. 0 to
         /// measure the overlay's own hop latency.
         #[arg(long, requires = "zenoh", allow_negative_numbers = true)]
@@ -150,6 +156,8 @@ fn main() -> ExitCode {
             zenoh_config,
             radio_latency,
             pose_rate,
+            secure,
+            credentials,
             ..
         } => cmd::zenoh_run::run(&cmd::zenoh_run::ZenohRunArgs {
             scenario,
@@ -157,9 +165,16 @@ fn main() -> ExitCode {
             only,
             seed,
             time_scale,
-            zenoh_config,
+            zenoh_config: zenoh_config.unwrap_or_else(|| {
+                PathBuf::from(if secure {
+                    "configs/zenoh/secure.json5"
+                } else {
+                    "configs/zenoh/loopback.json5"
+                })
+            }),
             radio_latency,
             pose_rate,
+            secure: secure.then_some(credentials),
         }),
         Command::Run {
             scenario,

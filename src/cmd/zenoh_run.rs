@@ -28,6 +28,9 @@ pub struct ZenohRunArgs {
     pub radio_latency: Option<f64>,
     /// Poses per second of the world instead of every motion step.
     pub pose_rate: Option<f64>,
+    /// A closed swarm: with credentials from this directory, or from new ones made for
+    /// the run (`Some(None)`).
+    pub secure: Option<Option<PathBuf>>,
 }
 
 pub fn run(args: &ZenohRunArgs) -> anyhow::Result<()> {
@@ -39,6 +42,19 @@ pub fn run(args: &ZenohRunArgs) -> anyhow::Result<()> {
         .report
         .clone()
         .unwrap_or_else(|| PathBuf::from("reports").join(&scenario.name));
+    // New credentials live as long as the run and are removed after it.
+    let temporary = match &args.secure {
+        Some(None) => Some(
+            access::TempCredentials::for_scenario(&scenario)
+                .context("making the closed swarm's credentials")?,
+        ),
+        _ => None,
+    };
+    let credentials = match &args.secure {
+        Some(Some(dir)) => Some(dir.clone()),
+        Some(None) => temporary.as_ref().map(|t| t.path().to_path_buf()),
+        None => None,
+    };
     let options = Options {
         scenario: path.clone(),
         zenoh_config: args.zenoh_config.clone(),
@@ -47,6 +63,7 @@ pub fn run(args: &ZenohRunArgs) -> anyhow::Result<()> {
         time_scale: args.time_scale,
         radio_latency: args.radio_latency,
         pose_rate: args.pose_rate,
+        credentials,
     };
     options.validate().map_err(with_flag)?;
     let variants = scenario.variants();

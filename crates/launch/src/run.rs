@@ -51,6 +51,10 @@ pub struct Options {
     pub radio_latency: Option<f64>,
     /// Poses per second of the world instead of every motion step.
     pub pose_rate: Option<f64>,
+    /// A closed swarm: the credentials directory (`swarm keys`) every peer joins with,
+    /// over mutual TLS, under access control, sealing its radio and setpoints; this
+    /// peer is the operator.
+    pub credentials: Option<PathBuf>,
 }
 
 impl Options {
@@ -192,7 +196,14 @@ impl<'a> Launcher<'a> {
         let setup = Setup {
             variant,
             label,
-            endpoint: format!("tcp/127.0.0.1:{port}"),
+            endpoint: format!(
+                "{}/127.0.0.1:{port}",
+                if self.options.credentials.is_some() {
+                    "tls"
+                } else {
+                    "tcp"
+                }
+            ),
             keys: Keys::new(self.scenario.swarm_id),
             agent_ids,
             logs,
@@ -235,6 +246,9 @@ impl<'a> Launcher<'a> {
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(setup.log(name)?);
+        if let Some(dir) = &self.options.credentials {
+            command.arg("--credentials").arg(dir);
+        }
         Ok(command)
     }
 
@@ -268,7 +282,11 @@ impl<'a> Launcher<'a> {
         let overrides = SessionOverrides {
             listen: Vec::new(),
             connect: vec![endpoint.to_string()],
-            credentials: None,
+            credentials: self
+                .options
+                .credentials
+                .clone()
+                .map(|dir| (dir, access::Identity::Operator)),
         };
         let open = transport::session::open(&self.options.zenoh_config, &overrides);
         tokio::time::timeout(STARTUP, open)
@@ -637,6 +655,7 @@ mod tests {
             time_scale: 1.0,
             radio_latency: Some(0.0),
             pose_rate: None,
+            credentials: None,
         }
     }
 

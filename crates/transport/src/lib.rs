@@ -15,6 +15,7 @@
 pub mod driver;
 pub mod keys;
 pub mod messages;
+pub mod seals;
 pub mod session;
 pub mod shell;
 

@@ -132,9 +132,16 @@ async fn main() -> Result<()> {
         },
     };
     let config = DriverConfig::from_setup(&setup, radio, clock, !args.no_range_filter);
+    let swarm = setup.config.swarm_id;
     let agent = protocol::Agent::new(setup.config, setup.reference)
         .with_context(|| format!("agent {id}"))?;
-    let driver = Driver::new(agent, config)?;
+    let mut driver = Driver::new(agent, config)?;
+    if let Some(dir) = &args.credentials {
+        // A closed swarm: every broadcast and setpoint sealed, only sealed radio believed.
+        let seals = transport::seals::agent_seals(dir, swarm, id)
+            .with_context(|| format!("the seals of agent {id} in {}", dir.display()))?;
+        driver = driver.with_seals(seals);
+    }
 
     let overrides = SessionOverrides {
         listen: args.listen,

@@ -70,12 +70,19 @@ async fn main() -> anyhow::Result<()> {
         );
         radio.latency = Latency::Fixed { s };
     }
-    let relay = Relay::new(RelayConfig {
-        swarm_id: cli.swarm_id.unwrap_or(scenario.swarm_id),
+    let swarm = cli.swarm_id.unwrap_or(scenario.swarm_id);
+    let mut relay = Relay::new(RelayConfig {
+        swarm_id: swarm,
         radio,
         faults: scenario.faults.clone(),
         seed: cli.seed.unwrap_or(scenario.seed),
     })?;
+    if let Some(dir) = &cli.credentials {
+        // A closed swarm: only frames sealed by the agent of their key go on the air.
+        let opener = transport::seals::opener(dir, swarm, seal::Channel::Radio)
+            .with_context(|| format!("the radio opener from {}", dir.display()))?;
+        relay = relay.with_opener(opener);
+    }
     let overrides = SessionOverrides {
         listen: cli.listen.clone(),
         connect: cli.connect.clone(),

@@ -130,9 +130,22 @@ async fn main() -> Result<()> {
                 );
                 return Ok(());
             }
+            let opener = match &zenoh.credentials {
+                // A closed swarm: the vehicle flies only by its agent's sealed setpoints.
+                Some(dir) => Some(
+                    transport::seals::opener(dir, setup.swarm_id, seal::Channel::Setpoint)
+                        .with_context(|| format!("the setpoint opener from {}", dir.display()))?,
+                ),
+                None => None,
+            };
             let session = zenoh.open(access::Identity::Gateway(setup.agent)).await?;
-            let state =
-                swarm_gateway::run::run(setup, &session, transport::shutdown_signal()).await;
+            let state = swarm_gateway::run::run_sealed(
+                setup,
+                &session,
+                opener,
+                transport::shutdown_signal(),
+            )
+            .await;
             session
                 .close()
                 .await

@@ -77,7 +77,8 @@ async fn main() -> anyhow::Result<()> {
     let scenario = scenario::Scenario::from_toml_str(&text)
         .with_context(|| format!("scenario {}", cli.scenario.display()))?;
     let seed = cli.seed.unwrap_or(scenario.seed);
-    let world = WorldPeer::new(
+    let swarm = cli.swarm_id.unwrap_or(scenario.swarm_id);
+    let mut world = WorldPeer::new(
         scenario,
         WorldConfig {
             variant: cli.variant,
@@ -88,6 +89,12 @@ async fn main() -> anyhow::Result<()> {
             swarm_id: cli.swarm_id,
         },
     )?;
+    if let Some(dir) = &cli.credentials {
+        // A closed swarm: drones fly only by their own agents' sealed setpoints.
+        let opener = transport::seals::opener(dir, swarm, seal::Channel::Setpoint)
+            .with_context(|| format!("the setpoint opener from {}", dir.display()))?;
+        world = world.with_setpoint_opener(opener);
+    }
     let overrides = SessionOverrides {
         listen: cli.listen.clone(),
         connect: cli.connect.clone(),
