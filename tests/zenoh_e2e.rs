@@ -432,6 +432,162 @@ fn malformed_and_oversized_radio_payloads_are_counted_and_dropped() {
     }
 }
 
+/// A session of the closed swarm at `endpoint` as `who`, with the credentials in `dir`.
+async fn member(endpoint: &str, dir: &Path, who: access::Identity) -> Session {
+    let overrides = SessionOverrides {
+        listen: vec![],
+        connect: vec![endpoint.to_string()],
+        credentials: Some((dir.to_path_buf(), who)),
+    };
+    session::open(&repo().join("configs/zenoh/secure.json5"), &overrides)
+        .await
+        .expect("member session")
+}
+
+/// A closed swarm under attack flies the frontal start as it flies in peace. The
+/// attackers are real peers holding real certificates of the swarm: one with agent 0's
+/// certificate (not its signing key) replays agent 0's recorded radio rounds and
+/// setpoints 5 s after they were sent, one with agent 3's forges envelopes in agent 0's
+/// name, and a spare member (agent 9, in the roster and the access list but flying no
+/// drone) floods 10 000 sealed frames per second for 4 s and tries keys that are not
+/// its own. No team, region, target or flown path may change: the run ends as the
+/// embedded one does, and every attack is counted where it was stopped.
+#[test]
+fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let report = tempdir("closed");
+    let creds = tempdir("closed-credentials").join("swarm");
+    let keys = keys();
+    let swarm_id: u32 = keys.prefix().rsplit('/').next().unwrap().parse().unwrap();
+    let spare = 9;
+    let members = access::Swarm::new(swarm_id, &[0, 1, 2, 3, spare], &[]).unwrap();
+    access::write_credentials(&creds, &members, &access::CredentialsOptions::default())
+        .expect("credentials");
+    let mut guard = Guard::default();
+    let mut cmd = zenoh_cmd(6, 1.0, &report);
+    cmd.arg("--secure").arg("--credentials").arg(&creds);
+    guard.spawn(&mut cmd);
+    let procs = processes(&report, "06-gdofcr", Duration::from_secs(60));
+    let endpoint = procs["endpoint"].as_str().unwrap().to_string();
+    assert!(endpoint.starts_with("tls/"), "{endpoint}");
+    let (mut replayed, mut forged, mut flooded) = (0u64, 0u64, 0u64);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        use access::Identity::{Agent, Operator};
+        let recorder = member(&endpoint, &creds, Operator).await;
+        let as0 = member(&endpoint, &creds, Agent(0)).await;
+        let as3 = member(&endpoint, &creds, Agent(3)).await;
+        let spare_peer = member(&endpoint, &creds, Agent(spare)).await;
+        let radio0 = recorder
+            .declare_subscriber(keys.radio_out(0))
+            .await
+            .unwrap();
+        let setpoint0 = recorder
+            .declare_subscriber(keys.setpoint(0))
+            .await
+            .unwrap();
+        let mut watch = Watch::new(&recorder).await;
+        watch
+            .until("telemetry from every agent", Duration::from_secs(60), |m| {
+                m.len() == 4
+            })
+            .await;
+        // Record 3 s of agent 0's radio and setpoints, with their arrival times.
+        let mut recorded: Vec<(Instant, String, Vec<u8>)> = Vec::new();
+        let until = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < until {
+            tokio::select! {
+                Ok(s) = radio0.recv_async() => recorded.push((Instant::now(), keys.radio_out(0), s.payload().to_bytes().to_vec())),
+                Ok(s) = setpoint0.recv_async() => recorded.push((Instant::now(), keys.setpoint(0), s.payload().to_bytes().to_vec())),
+                () = tokio::time::sleep(Duration::from_millis(20)) => {}
+            }
+        }
+        assert!(recorded.len() > 20, "{} samples recorded", recorded.len());
+        // Replayed on agent 0's own keys (its certificate lets it), 5 s after arrival.
+        let forger_key = ed25519_dalek::SigningKey::from_bytes(&[7; 32]);
+        let mut forger = seal::Sealer::new(swarm_id, 0, u64::MAX, forger_key);
+        let mut flood = seal::Sealer::new(
+            swarm_id,
+            spare,
+            seal::boot_from_system_clock(),
+            access::load_signing_key(&creds, &Agent(spare)).unwrap(),
+        );
+        let flood_until = Instant::now() + Duration::from_secs(4);
+        let mut next = 0;
+        let mut frame = Vec::new();
+        let mut tick = tokio::time::interval(Duration::from_millis(10));
+        loop {
+            tick.tick().await;
+            let now = Instant::now();
+            while next < recorded.len() && now >= recorded[next].0 + Duration::from_secs(5) {
+                let (_, key, bytes) = &recorded[next];
+                as0.put(key.as_str(), bytes.clone()).await.unwrap();
+                replayed += 1;
+                if key.ends_with("/out") {
+                    // Agent 3 forges the round in agent 0's name: on its own key, and
+                    // sealed with a key that is not agent 0's.
+                    let envelope = seal::frame::parse(bytes).unwrap().payload;
+                    forger
+                        .seal_into(seal::Channel::Radio, 0.0, envelope, &mut frame)
+                        .unwrap();
+                    as3.put(keys.radio_out(3), frame.clone()).await.unwrap();
+                    as3.put(keys.radio_out(3), envelope.to_vec()).await.unwrap();
+                    forged += 2;
+                }
+                next += 1;
+            }
+            if now < flood_until {
+                // 100 frames every 10 ms: 10 000 per second, sealed with the spare's
+                // own key; and what its certificate does not allow.
+                for _ in 0..100 {
+                    flood
+                        .seal_into(seal::Channel::Radio, 0.0, b"flood", &mut frame)
+                        .unwrap();
+                    spare_peer
+                        .put(keys.radio_out(spare), frame.clone())
+                        .await
+                        .unwrap();
+                    flooded += 1;
+                }
+                spare_peer.put(keys.radio_out(1), b"x".to_vec()).await.unwrap();
+                spare_peer.put(keys.setpoint(1), b"x".to_vec()).await.unwrap();
+            } else if next == recorded.len() {
+                break;
+            }
+        }
+        for s in [as0, as3, spare_peer, recorder] {
+            s.close().await.unwrap();
+        }
+    });
+    let m = assert_clean_finish(&mut guard, &report, Duration::from_secs(120));
+    let run = &m["runs"][0];
+    let e = embedded(6);
+    assert_eq!(run["success"], true, "{run}");
+    assert_eq!(run["success"], e["success"], "{run}");
+    assert_eq!(run["collisions"], e["collisions"], "{run}");
+    assert_eq!(run["final_teams"], 1, "{run}");
+    assert_eq!(run["deadlock"], false, "{run}");
+    assert!(replayed > 20 && forged > 20 && flooded >= 30_000);
+    let z = &m["zenoh"][0];
+    let relay = &z["emulator"]["relay"];
+    let n = |v: &Value| v.as_u64().unwrap_or(0);
+    // The emulator stopped the replayed and forged rounds (stale, or not sealed by the
+    // agent of their key) and the flood beyond the spare's rate before reading it.
+    assert!(n(&relay["unsealed"]) >= forged, "{relay}");
+    assert!(n(&relay["rate_limited"]) >= flooded / 2, "{relay}");
+    // The world flew no replayed setpoint.
+    let record: Value = serde_json::from_str(
+        &std::fs::read_to_string(report.join("record-06-gdofcr.json")).unwrap(),
+    )
+    .unwrap();
+    let refused = &record["refused_setpoints"];
+    eprintln!("under attack: relay {relay}; setpoints refused {refused}");
+    assert!(
+        n(&refused["stale"]) + n(&refused["replayed"]) > 0,
+        "{record}"
+    );
+}
+
 /// The fault scenario: a short flight, then the team holds its reference.
 const FAULTS: &str = "configs/scenarios/faults.toml";
 
