@@ -28,10 +28,29 @@ pub struct Sensed {
     pub obstacles: Vec<SensedObstacle>,
 }
 
-/// A new reference for a team (or all).
+/// A new reference for a team (or all). It travels as a
+/// [`WireReference`](protocol::wire::WireReference): postcard
+/// serialises the internally tagged [`Reference`] but cannot decode it (it would need a
+/// self-describing format), so that a bare `Reference` here never decoded.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReferenceUpdate {
+    #[serde(with = "as_wire_reference")]
     pub reference: Reference,
+}
+
+/// A [`Reference`] (de)serialised as the radio's [`WireReference`].
+mod as_wire_reference {
+    use protocol::Reference;
+    use protocol::wire::WireReference;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(r: &Reference, s: S) -> Result<S::Ok, S::Error> {
+        WireReference::from(r).serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Reference, D::Error> {
+        WireReference::deserialize(d).map(|w| Reference::from(&w))
+    }
 }
 
 /// A live fault for the emulator (`swarm fault ...`).
@@ -167,6 +186,30 @@ mod tests {
         assert!(decode::<Pose>(&encode(&bad)).unwrap().check().is_err());
     }
 
+    #[test]
+    fn a_reference_update_round_trips_for_every_kind_of_reference() {
+        for reference in [
+            Reference::Fixed {
+                position: Vec3::new(14.0, 8.0, 6.0),
+            },
+            Reference::Setpoints {
+                points: vec![
+                    (0.0, Vec3::new(1.0, 1.0, 2.0)),
+                    (10.0, Vec3::new(6.0, 1.0, 2.0)),
+                ],
+            },
+            Reference::Circle {
+                centre: Vec3::new(5.0, 5.0, 3.0),
+                radius: 2.0,
+                speed: 0.5,
+                phase: 0.25,
+            },
+        ] {
+            let update = ReferenceUpdate { reference };
+            assert_eq!(decode::<ReferenceUpdate>(&encode(&update)), Ok(update));
+        }
+    }
+
     proptest! {
         #[test]
         fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
@@ -176,6 +219,7 @@ mod tests {
             let _ = decode::<Telemetry>(&bytes);
             let _ = decode::<FaultCommand>(&bytes);
             let _ = decode::<Clock>(&bytes);
+            let _ = decode::<ReferenceUpdate>(&bytes);
         }
     }
 }
