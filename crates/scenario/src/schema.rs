@@ -775,9 +775,33 @@ impl Scenario {
                 "at least one value",
             ));
         }
+        // The variants are listed (`variants`): their number is a product of counts that
+        // a short file can make as large as it likes.
+        let variants = [
+            sw.methods.len(),
+            sw.obstacle_consensus.len(),
+            sw.overrides.len().max(1),
+            sw.random_worlds.map_or(1, |r| r.count),
+            sw.start_offsets.len(),
+        ]
+        .into_iter()
+        .try_fold(1usize, usize::checked_mul);
+        if variants.is_none_or(|n| n > MAX_VARIANTS) {
+            return Err(bad(
+                "scenario.sweep",
+                format!(
+                    "more than {MAX_VARIANTS} variants (methods x obstacle_consensus x \
+                     overrides x random_worlds.count x start_offsets)"
+                ),
+            ));
+        }
         Ok(())
     }
 }
+
+/// The most variants a sweep may have: far beyond any evaluation (the thesis's largest
+/// sweep has 26), few enough that listing them costs nothing.
+pub const MAX_VARIANTS: usize = 100_000;
 
 /// What configures one drone's onboard software (agent and local planner), borrowed from
 /// a scenario or an agent file: the one place both turn into parameters.

@@ -125,6 +125,22 @@ fn out_of_range_values_name_their_key_path() {
 }
 
 #[test]
+fn a_sweep_of_more_variants_than_the_limit_is_refused_before_they_are_listed() {
+    let random = include_str!("../../../configs/scenarios/thesis-random.toml");
+    assert!(random.contains("count = 30,"));
+    for count in ["1000000000000", "9223372036854775807"] {
+        let text = random.replace("count = 30,", &format!("count = {count},"));
+        assert_eq!(invalid_key(&text), "scenario.sweep", "count = {count}");
+    }
+    let limit = random.replace(
+        "count = 30,",
+        &format!("count = {},", scenario::MAX_VARIANTS),
+    );
+    let s = Scenario::from_toml_str(&limit).unwrap();
+    assert_eq!(s.variants().len(), scenario::MAX_VARIANTS);
+}
+
+#[test]
 fn shipped_scenarios_are_valid() {
     let dir = common::scenario_path("");
     let mut n = 0;
