@@ -1,5 +1,5 @@
 //! One plain function per decoder of bytes that come from outside the process: the radio
-//! wire envelope, the world and command messages, the gateway's own messages, the
+//! wire envelope, the sealed frame around it, the world and command messages, the gateway's own messages, the
 //! scenario, agent and gateway files, and the gateway's MAVLink link. Each takes any byte
 //! string and must return normally: a decoder's error is an answer, a panic, an abort, an
 //! endless loop or an unbounded allocation is a bug.
@@ -17,12 +17,14 @@
 mod files;
 mod gateway;
 mod messages;
+mod sealed;
 pub mod seeds;
 mod wire;
 
 pub use files::{agent_file, gateway_file, scenario_file};
 pub use gateway::{gateway_inputs, gateway_mavlink};
 pub use messages::{world_message_decodes, world_messages};
+pub use sealed::sealed_frame;
 pub use wire::{agent_message, wire_envelope};
 
 /// A target's function: any bytes, no panic.
@@ -39,4 +41,5 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("gateway_file", gateway_file),
     ("gateway_inputs", gateway_inputs),
     ("gateway_mavlink", gateway_mavlink),
+    ("sealed_frame", sealed_frame),
 ];

@@ -61,6 +61,19 @@ pub fn all() -> Vec<Seed> {
         out.push(seed("agent_message", name.clone(), bytes.clone()));
     }
     let built = built_envelope();
+    // Sealed frames of the fuzz key: a radio round (numbered 1, so that the target can
+    // rebuild it) and a setpoint.
+    let key = ed25519_dalek::SigningKey::from_bytes(&[3; 32]);
+    let mut sealer = seal::Sealer::new(1, 0, 7, key.clone());
+    let radio = sealer
+        .seal(seal::Channel::Radio, 2.5, &built)
+        .expect("finite");
+    out.push(seed("sealed_frame", "radio-round", radio));
+    let mut sealer = seal::Sealer::new(1, 0, 7, key);
+    let setpoint = sealer
+        .seal(seal::Channel::Setpoint, 2.5, &[0u8; 40])
+        .expect("finite");
+    out.push(seed("sealed_frame", "setpoint", setpoint));
     out.push(seed("wire_envelope", "built-summary-offer", built.clone()));
     out.push(seed("agent_message", "built-summary-offer", built));
     out.extend(world_messages());
