@@ -582,6 +582,22 @@ fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
     .unwrap();
     let refused = &record["refused_setpoints"];
     eprintln!("under attack: relay {relay}; setpoints refused {refused}");
+    // What the flood cost the honest processes: CPU while the clock ran and peak memory.
+    let cpu = &z["cpu"]["processes"];
+    let rss = &z["peak_rss_kib"];
+    for name in [
+        "agent-0", "agent-1", "agent-2", "agent-3", "emulator", "world",
+    ] {
+        let kib = rss[name]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{name}: {rss}"));
+        eprintln!(
+            "under attack: {name} clock cpu {} s, peak rss {} MiB",
+            cpu[name]["clock_cpu_s"],
+            kib / 1024
+        );
+        assert!(kib < 512 * 1024, "{name} grew to {kib} KiB under the flood");
+    }
     assert!(
         n(&refused["stale"]) + n(&refused["replayed"]) > 0,
         "{record}"

@@ -32,6 +32,9 @@ pub struct ZenohRun {
     pub real_time: bool,
     /// CPU time of every process of the run.
     pub cpu: CpuReport,
+    /// Peak resident memory (KiB, `VmHWM`) of every process: the world's from its
+    /// record, the others' when the world had finished.
+    pub peak_rss_kib: BTreeMap<String, u64>,
     /// Per agent id, over all its incarnations.
     pub agents: BTreeMap<AgentId, AgentCost>,
     pub telemetry_received: u64,

@@ -108,6 +108,9 @@ struct Driven {
     /// stopped; when that was.
     cpu_at_clock: BTreeMap<String, CpuTimes>,
     cpu_at_end: BTreeMap<String, CpuTimes>,
+    /// Peak resident memory (KiB) of the children still running at the end, and of this
+    /// process.
+    peak_rss_kib: BTreeMap<String, u64>,
     end: Instant,
 }
 
@@ -418,6 +421,14 @@ impl<'a> Launcher<'a> {
         }
         let end = Instant::now();
         let cpu_at_end = readings(&children.unreaped());
+        let mut peak_rss_kib: BTreeMap<String, u64> = children
+            .unreaped()
+            .iter()
+            .filter_map(|(n, pid)| Some((n.clone(), swarm_sim::cpu::peak_rss_kib(*pid)?)))
+            .collect();
+        if let Some(k) = swarm_sim::cpu::own_peak_rss_kib() {
+            peak_rss_kib.insert("swarm".into(), k);
+        }
         let world_wall = first_clock.map_or(0.0, |t| (end - t).as_secs_f64());
         // Telemetry still queued.
         while let Ok(Some(s)) = telemetry.try_recv() {
@@ -433,6 +444,7 @@ impl<'a> Launcher<'a> {
             emulator,
             cpu_at_clock,
             cpu_at_end,
+            peak_rss_kib,
             end,
         })
     }
@@ -525,6 +537,7 @@ impl<'a> Launcher<'a> {
             emulator,
             mut cpu_at_clock,
             mut cpu_at_end,
+            mut peak_rss_kib,
             end,
         } = driven;
         let path = &setup.record;
@@ -564,6 +577,9 @@ impl<'a> Launcher<'a> {
         if let Some(c) = record.cpu {
             cpu_at_end.insert("world".into(), c);
         }
+        if let Some(k) = record.peak_rss_kib {
+            peak_rss_kib.insert("world".into(), k);
+        }
         let mut names: Vec<String> = pids.keys().cloned().collect();
         names.push("swarm".into());
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -592,6 +608,7 @@ impl<'a> Launcher<'a> {
             world_lateness_ms: WorldLateness::from(&record.lateness),
             real_time: record.lateness.real_time,
             cpu,
+            peak_rss_kib,
             agents: agent_costs(&collected.telemetry),
             telemetry_received: collected.telemetry.len() as u64,
             telemetry_malformed: collected.telemetry_malformed,

@@ -78,6 +78,24 @@ pub fn of_pid(pid: u32) -> Option<CpuTimes> {
     parse_stat(&text, ticks_per_second())
 }
 
+/// The peak resident memory of process `pid` so far (KiB, `VmHWM`); none once it has
+/// exited.
+pub fn peak_rss_kib(pid: u32) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    parse_peak_rss(&text)
+}
+
+/// This process's peak resident memory so far (KiB).
+pub fn own_peak_rss_kib() -> Option<u64> {
+    parse_peak_rss(&std::fs::read_to_string("/proc/self/status").ok()?)
+}
+
+/// The `VmHWM:` line of a `/proc/<pid>/status` text.
+pub fn parse_peak_rss(status: &str) -> Option<u64> {
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
 /// The CPU time this process has used so far.
 pub fn own() -> Option<CpuTimes> {
     let text = std::fs::read_to_string("/proc/self/stat").ok()?;
@@ -87,6 +105,16 @@ pub fn own() -> Option<CpuTimes> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_peak_resident_memory_is_read_from_vmhwm() {
+        let status =
+            "Name:\tswarm-agent\nVmPeak:\t  812344 kB\nVmHWM:\t   23512 kB\nVmRSS:\t 20000 kB\n";
+        assert_eq!(parse_peak_rss(status), Some(23512));
+        assert_eq!(parse_peak_rss("Name: x\n"), None);
+        assert_eq!(parse_peak_rss("VmHWM: lots kB\n"), None);
+        assert!(own_peak_rss_kib().is_some_and(|k| k > 0));
+    }
 
     #[test]
     fn stat_lines_give_user_and_system_seconds() {

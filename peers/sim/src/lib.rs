@@ -139,6 +139,9 @@ pub struct Record {
     pub cpu_at_clock_start: Option<CpuTimes>,
     /// CPU time of this process when the record was made.
     pub cpu: Option<CpuTimes>,
+    /// Peak resident memory of this process when the record was made (KiB).
+    #[serde(default)]
+    pub peak_rss_kib: Option<u64>,
     pub samples: Vec<Sample>,
 }
 
@@ -464,6 +467,7 @@ impl WorldPeer {
             lateness: Lateness::of(&self.lateness_ms, self.period().as_secs_f64() * 1e3),
             cpu_at_clock_start: self.cpu_at_clock_start,
             cpu: cpu::own(),
+            peak_rss_kib: cpu::own_peak_rss_kib(),
             samples: self.samples.clone(),
         }
     }
@@ -667,6 +671,7 @@ mod tests {
                 user_s: 0.5,
                 system_s: 0.25,
             }),
+            peak_rss_kib: Some(20_000),
             samples: vec![Sample {
                 time: 0.02,
                 agent: 1,
