@@ -166,13 +166,15 @@ async fn observer(endpoint: &str) -> Session {
         .expect("observer session")
 }
 
-fn keys() -> Keys {
+fn swarm_id() -> u32 {
     let text = std::fs::read_to_string(repo().join(SCENARIO)).expect("scenario");
-    Keys::new(
-        sim::Scenario::from_toml_str(&text)
-            .expect("scenario parses")
-            .swarm_id,
-    )
+    sim::Scenario::from_toml_str(&text)
+        .expect("scenario parses")
+        .swarm_id
+}
+
+fn keys() -> Keys {
+    Keys::new(swarm_id())
 }
 
 /// The latest telemetry of every agent, as it arrives.
@@ -458,7 +460,7 @@ fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
     let report = tempdir("closed");
     let creds = tempdir("closed-credentials").join("swarm");
     let keys = keys();
-    let swarm_id: u32 = keys.prefix().rsplit('/').next().unwrap().parse().unwrap();
+    let swarm_id = swarm_id();
     let spare = 9;
     let members = access::Swarm::new(swarm_id, &[0, 1, 2, 3, spare], &[]).unwrap();
     access::write_credentials(&creds, &members, &access::CredentialsOptions::default())

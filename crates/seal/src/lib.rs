@@ -204,6 +204,20 @@ impl Default for Freshness {
     }
 }
 
+/// What a receiver that may or may not be in a closed swarm takes from `bytes`: the
+/// payload of a believed frame with an opener, the bytes as they are without one.
+pub fn open_if_sealed<'a>(
+    opener: Option<&mut Opener>,
+    bytes: &'a [u8],
+    now: f64,
+    origin: Option<u32>,
+) -> Result<&'a [u8], SealError> {
+    match opener {
+        None => Ok(bytes),
+        Some(opener) => opener.open(bytes, now, origin).map(|o| o.payload),
+    }
+}
+
 /// A frame that was believed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Opened<'a> {
@@ -239,14 +253,12 @@ impl Opener {
         freshness: Freshness,
         limit: RateLimit,
     ) -> Self {
-        let keys: BTreeMap<u32, VerifyingKey> = keys.into_iter().collect();
-        let windows = keys.keys().map(|&k| (k, ReplayWindow::new())).collect();
         Self {
             swarm,
             channel,
             freshness,
-            keys,
-            windows,
+            keys: keys.into_iter().collect(),
+            windows: BTreeMap::new(),
             limiter: RateLimiter::new(limit),
             stats: OpenerStats::default(),
         }

@@ -252,16 +252,13 @@ impl Relay {
             debug!(agent, len = bytes.len(), "oversized radio payload dropped");
             return;
         }
-        let envelope = match &mut self.opener {
-            None => bytes,
-            Some(opener) => match opener.open(bytes, now, Some(agent)) {
-                Ok(opened) => opened.payload,
-                Err(e) => {
-                    self.counters.unsealed += 1;
-                    debug!(agent, error = %e, "unsealed radio payload dropped");
-                    return;
-                }
-            },
+        let envelope = match seal::open_if_sealed(self.opener.as_mut(), bytes, now, Some(agent)) {
+            Ok(envelope) => envelope,
+            Err(e) => {
+                self.counters.unsealed += 1;
+                debug!(agent, error = %e, "unsealed radio payload dropped");
+                return;
+            }
         };
         match wire::decode(envelope, self.swarm_id) {
             Ok(env) if env.sender == agent => {}

@@ -276,19 +276,17 @@ pub async fn run_sealed(
         .declare_subscriber(keys.setpoint(agent))
         .callback(move |sample| {
             let bytes = sample.payload().to_bytes();
-            let input = match &opener {
-                None => decode_setpoint(&bytes),
-                Some(opener) => {
-                    let now = swarm_now(epoch, started, started.elapsed().as_secs_f64());
-                    // A poisoned lock only means another callback panicked.
-                    let mut opener = opener.lock().unwrap_or_else(|e| e.into_inner());
-                    match opener.open(&bytes, now, Some(agent)) {
-                        Ok(opened) => decode_setpoint(opened.payload),
-                        Err(e) => {
-                            tracing::debug!(error = %e, "sealed setpoint refused");
-                            Input::Rejected
-                        }
-                    }
+            let now = swarm_now(epoch, started, started.elapsed().as_secs_f64());
+            // A poisoned lock only means another callback panicked.
+            let mut opener = opener
+                .as_ref()
+                .map(|o| o.lock().unwrap_or_else(|e| e.into_inner()));
+            let input = match seal::open_if_sealed(opener.as_deref_mut(), &bytes, now, Some(agent))
+            {
+                Ok(setpoint) => decode_setpoint(setpoint),
+                Err(e) => {
+                    tracing::debug!(error = %e, "sealed setpoint refused");
+                    Input::Rejected
                 }
             };
             let _ = t.try_send(input);

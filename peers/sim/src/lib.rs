@@ -332,15 +332,12 @@ impl WorldPeer {
     pub fn on_setpoint(&mut self, key: &str, bytes: &[u8]) {
         let now = self.time();
         let agent = self.keys.agent_of(key);
-        let bytes = match &mut self.setpoint_opener {
-            None => bytes,
-            Some(opener) => match opener.open(bytes, now, agent) {
-                Ok(opened) => opened.payload,
-                Err(e) => {
-                    debug!(key, error = %e, "sealed setpoint refused");
-                    return;
-                }
-            },
+        let bytes = match seal::open_if_sealed(self.setpoint_opener.as_mut(), bytes, now, agent) {
+            Ok(bytes) => bytes,
+            Err(e) => {
+                debug!(key, error = %e, "sealed setpoint refused");
+                return;
+            }
         };
         let index = agent.and_then(|a| self.index_of.get(&a));
         let decoded = messages::decode::<Setpoint>(bytes)
