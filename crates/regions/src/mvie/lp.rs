@@ -7,13 +7,31 @@
 //! `D + 1` rows is therefore tiny, and the two-phase tableau method (Dantzig's rule,
 //! Bland's rule once pivots stall, which excludes cycling) solves it in a few
 //! microseconds without any allocation once the buffer has grown.
+//!
+//! **Pivots.** The columns are unit normals, so a pivot element far below one only
+//! comes from cancellation: dividing by it multiplies the rounding of the whole
+//! tableau. An absolute threshold of 1e-11 once pivoted on a cancelled 1.7e-11 next to
+//! a near-vertical face (a normal with a `z` component of 5e-6) and returned a
+//! Chebyshev ball of radius -0.02 for a region of radius 1.5; in the sixteen-robot
+//! run that rule gave 187 balls crossing a face by more than 1 mm (up to 9 m). Entries
+//! at or below [`PIVOT_TOL`] are therefore never pivots, and among the rows whose
+//! ratio ties the minimum within [`RATIO_TOL`] the largest pivot leaves (Harris's
+//! two-pass ratio test). The caller checks every answer; a failed one is recomputed
+//! by [`Tableau::reinvert`], from the data.
 
 /// Largest number of pivots before giving up; far above what `D + 1` rows need.
 const MAX_PIVOTS: usize = 2000;
 /// Pivots after which the entering rule switches from Dantzig's to Bland's.
 const BLAND_AFTER: usize = 100;
-/// Entries below this are treated as zero when pivoting.
-const PIVOT_EPS: f64 = 1e-11;
+/// Entries at or below this are never pivots.
+const PIVOT_TOL: f64 = 1e-9;
+/// Basic values within this of a ratio test's minimum count as ties (the right-hand
+/// side sums to 1, so this is relative).
+const RATIO_TOL: f64 = 1e-12;
+/// Most equality rows of a program here (`D + 1` for `D <= 4`).
+const MAX_ROWS: usize = 5;
+/// A redundant row's artificial leaves the basis only on an entry above this.
+const DRIVE_OUT_TOL: f64 = 1e-7;
 
 /// Why the simplex method stopped without an optimum.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -32,6 +50,8 @@ pub(crate) enum LpStatus {
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Tableau {
     t: Vec<f64>,
+    /// The tableau as [`Tableau::set`] left it, for [`Tableau::reinvert`].
+    original: Vec<f64>,
     basis: Vec<usize>,
     rows: usize,
     cols: usize,
@@ -68,6 +88,61 @@ impl Tableau {
         self.t[r * w + j] = v;
     }
 
+    /// Rebuilds the tableau of the current basis from the original data, eliminating
+    /// the basic columns in the order of partial pivoting (largest entry first), with
+    /// the phase II reduced costs of `cost`, then pivots on to the optimum. The long
+    /// chain of pivots that found the basis accumulates rounding; one elimination from
+    /// the data does not. Fails when the basis matrix is numerically singular.
+    pub(crate) fn reinvert(&mut self, cost: impl Fn(usize) -> f64) -> Result<(), LpStatus> {
+        let (rows, cols, w) = (self.rows, self.cols, self.width());
+        let obj = rows * w;
+        if self.original.len() != self.t.len() {
+            return Err(LpStatus::PivotCap);
+        }
+        self.t.copy_from_slice(&self.original);
+        let mut columns = [0usize; MAX_ROWS];
+        if rows > MAX_ROWS {
+            return Err(LpStatus::PivotCap);
+        }
+        columns[..rows].copy_from_slice(&self.basis);
+        let mut assigned = [false; MAX_ROWS];
+        for &pc in &columns[..rows] {
+            let mut best: Option<(usize, f64)> = None;
+            for (r, done) in assigned.iter().enumerate().take(rows) {
+                let v = self.at(r, pc).abs();
+                if !done && best.is_none_or(|(_, bv)| v > bv) {
+                    best = Some((r, v));
+                }
+            }
+            let Some((pr, _)) = best.filter(|&(_, v)| v > PIVOT_TOL) else {
+                return Err(LpStatus::PivotCap);
+            };
+            assigned[pr] = true;
+            self.pivot(pr, pc);
+        }
+        for j in 0..w {
+            self.t[obj + j] = 0.0;
+        }
+        let mut cmax: f64 = 1.0;
+        for j in 0..cols {
+            let cj = cost(j);
+            cmax = cmax.max(cj.abs());
+            self.t[obj + j] = cj;
+        }
+        for r in 0..rows {
+            let b = self.basis[r];
+            if b < cols {
+                let cb = cost(b);
+                if cb != 0.0 {
+                    for j in 0..w {
+                        self.t[obj + j] -= cb * self.t[r * w + j];
+                    }
+                }
+            }
+        }
+        self.iterate(cols, 1e-13 * cmax)
+    }
+
     fn pivot(&mut self, pr: usize, pc: usize) {
         let w = self.width();
         let inv = 1.0 / self.t[pr * w + pc];
@@ -88,6 +163,41 @@ impl Tableau {
             }
         }
         self.basis[pr] = pc;
+    }
+
+    /// The row that leaves when column `pc` enters, `None` if the column is unbounded.
+    /// Pass one bounds the step by the smallest ratio with basic values relaxed by
+    /// [`RATIO_TOL`]; pass two takes, among the rows within that bound, the largest
+    /// pivot (Harris), or under Bland's rule the smallest basic index, which keeps the
+    /// guarantee against cycling.
+    fn leaving_row(&self, pc: usize, bland: bool) -> Option<usize> {
+        let w = self.width();
+        let mut bound = f64::INFINITY;
+        for r in 0..self.rows {
+            let arc = self.at(r, pc);
+            if arc > PIVOT_TOL {
+                bound = bound.min((self.at(r, w - 1).max(0.0) + RATIO_TOL) / arc);
+            }
+        }
+        if !bound.is_finite() {
+            return None;
+        }
+        let mut leave: Option<usize> = None;
+        for r in 0..self.rows {
+            let arc = self.at(r, pc);
+            if arc <= PIVOT_TOL || self.at(r, w - 1).max(0.0) / arc > bound {
+                continue;
+            }
+            let better = match leave {
+                None => true,
+                Some(l) if bland => self.basis[r] < self.basis[l],
+                Some(l) => arc > self.at(l, pc),
+            };
+            if better {
+                leave = Some(r);
+            }
+        }
+        leave
     }
 
     /// Simplex iterations on the current reduced-cost row; columns `0..enter_limit`
@@ -112,23 +222,7 @@ impl Tableau {
             let Some(pc) = enter else {
                 return Ok(());
             };
-            let mut leave: Option<(usize, f64)> = None;
-            for r in 0..self.rows {
-                let arc = self.at(r, pc);
-                if arc > PIVOT_EPS {
-                    let ratio = self.at(r, w - 1).max(0.0) / arc;
-                    let better = match leave {
-                        None => true,
-                        Some((lr, lratio)) => {
-                            ratio < lratio || (ratio == lratio && self.basis[r] < self.basis[lr])
-                        }
-                    };
-                    if better {
-                        leave = Some((r, ratio));
-                    }
-                }
-            }
-            let Some((pr, _)) = leave else {
+            let Some(pr) = self.leaving_row(pc, bland) else {
                 return Err(LpStatus::Unbounded);
             };
             self.pivot(pr, pc);
@@ -143,6 +237,8 @@ impl Tableau {
     pub(crate) fn solve(&mut self, cost: impl Fn(usize) -> f64) -> Result<f64, LpStatus> {
         let (rows, cols, w) = (self.rows, self.cols, self.width());
         let obj = rows * w;
+        self.original.clear();
+        self.original.extend_from_slice(&self.t);
         // Phase I: minimise the sum of the artificials.
         for j in 0..w {
             self.t[obj + j] = 0.0;
@@ -165,7 +261,7 @@ impl Tableau {
                 let mut best: Option<(usize, f64)> = None;
                 for j in 0..cols {
                     let v = self.at(r, j).abs();
-                    if v > 1e-9 && best.is_none_or(|(_, bv)| v > bv) {
+                    if v > DRIVE_OUT_TOL && best.is_none_or(|(_, bv)| v > bv) {
                         best = Some((j, v));
                     }
                 }

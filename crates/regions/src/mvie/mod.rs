@@ -58,6 +58,11 @@ pub enum MvieError {
     /// Only dimensions 1 to 4 are instantiated (position-time space is 4).
     #[error("dimension {0} is not supported (1 to 4 are)")]
     UnsupportedDimension(usize),
+    /// The Chebyshev LP's ball crosses a face by `violation` (in the polytope's units),
+    /// more than rounding explains, even after its tableau was rebuilt from the data.
+    /// A wrong radius would call a region empty, so this is an error, never a size.
+    #[error("Chebyshev LP not certified (violation {violation:e})")]
+    Uncertified { violation: f64 },
 }
 
 /// Tolerances of [`mvie_with`].
@@ -102,6 +107,15 @@ pub struct ChebyshevBall<const D: usize> {
     /// relaxation of the offsets that makes it non-empty.
     pub radius: f64,
 }
+
+/// How far the Chebyshev ball may cross a face, relative to the largest offset, and
+/// how negative a weight may be, before the tableau is rebuilt from the data.
+const CERTIFICATE_TOL: f64 = 1e-9;
+/// A ball still crossing a face by more than this (relative to the largest offset)
+/// after the rebuilds is refused rather than shrunk to fit.
+const CROSSING_REFUSED: f64 = 1e-5;
+/// Rebuilds of the Chebyshev tableau from the data before its answer is refused.
+const REINVERSIONS: usize = 3;
 
 /// A normalised start: translation `x0`, scale `r` and `C'` (with `d' = 0`).
 type Start<const D: usize> = (SVector<f64, D>, f64, SMatrix<f64, D, D>);
@@ -186,6 +200,41 @@ impl<const D: usize> MvieWorkspace<D> {
                 });
             }
         }
+        // The certificate: the ball lies inside every face (primal feasibility) and the
+        // weights are non-negative (dual feasibility). A basis found through a long
+        // chain of pivots may fail it by rounding: the tableau is then rebuilt from
+        // the data for that basis and pivoted on, a few times at most. A ball still
+        // crossing a face by a rounding error is shrunk by it, so the ball returned is
+        // inside every face; one crossing by more is refused.
+        let scale = self.b.iter().fold(1.0f64, |s, b| s.max(b.abs()));
+        let holds = |crossing: f64, negative: f64| {
+            crossing <= CERTIFICATE_TOL * scale && negative <= CERTIFICATE_TOL
+        };
+        let mut ball = self.ball_and_errors();
+        for _ in 0..REINVERSIONS {
+            if ball.as_ref().is_ok_and(|&(_, c, n)| holds(c, n)) {
+                break;
+            }
+            if self.lp.reinvert(|j| b[j]).is_err() {
+                break;
+            }
+            ball = self.ball_and_errors();
+        }
+        let (mut ball, crossing, _) = ball?;
+        if crossing > CROSSING_REFUSED * scale {
+            return Err(MvieError::Uncertified {
+                violation: crossing,
+            });
+        }
+        ball.radius -= crossing.max(0.0);
+        let cols = self.lp.cols();
+        let certified = self.lp.basic_values().all(|(j, v)| j < cols && v > 1e-9);
+        Ok((ball, certified))
+    }
+
+    /// The ball of the LP's current multipliers, how far it crosses the faces at most
+    /// and how negative its most negative weight is (both `<= 0` when exact).
+    fn ball_and_errors(&self) -> Result<(ChebyshevBall<D>, f64, f64), MvieError> {
         let centre = SVector::<f64, D>::from_fn(|i, _| self.lp.dual(i));
         let radius = self.lp.dual(D);
         if !radius.is_finite() || !centre.iter().all(|v| v.is_finite()) {
@@ -193,9 +242,18 @@ impl<const D: usize> MvieWorkspace<D> {
                 what: "Chebyshev centre",
             });
         }
-        let cols = self.lp.cols();
-        let certified = self.lp.basic_values().all(|(j, v)| j < cols && v > 1e-9);
-        Ok((ChebyshevBall { centre, radius }, certified))
+        let crossing = self
+            .a
+            .iter()
+            .zip(&self.b)
+            .map(|(a, b)| a.dot(&centre) + radius - b)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let negative = self
+            .lp
+            .basic_values()
+            .map(|(_, v)| -v)
+            .fold(f64::NEG_INFINITY, f64::max);
+        Ok((ChebyshevBall { centre, radius }, crossing, negative))
     }
 
     /// Whether the loaded normals positively span `R^D`, i.e. the polytope (if not
@@ -269,7 +327,8 @@ impl<const D: usize> MvieWorkspace<D> {
 /// The Chebyshev centre and radius of `poly` (largest inscribed ball), by a small
 /// simplex LP. It does not test boundedness: a slab has a finite radius. Errors:
 /// [`MvieError::Unbounded`] when balls of any radius fit (including no faces),
-/// [`MvieError::NonFinite`] on NaN or infinite input. An empty polytope gives a
+/// [`MvieError::NonFinite`] on NaN or infinite input, [`MvieError::Uncertified`] when
+/// the LP's ball crosses a face beyond rounding. An empty polytope gives a
 /// negative radius rather than an error, so callers can use `radius <= tol` as a
 /// quick emptiness test.
 pub fn chebyshev_centre<const D: usize>(
@@ -295,7 +354,8 @@ pub fn mvie<const D: usize>(
 /// The maximum-volume inscribed ellipsoid of `poly` (module doc). Errors:
 /// [`MvieError::Unbounded`] for no faces or an unbounded set, [`MvieError::Empty`] when
 /// the Chebyshev radius is at most `opts.min_radius`, [`MvieError::NonFinite`] for NaN
-/// or infinite input, [`MvieError::NotConverged`] at the iteration cap.
+/// or infinite input, [`MvieError::NotConverged`] at the iteration cap,
+/// [`MvieError::Uncertified`] when the Chebyshev LP's answer fails its check.
 pub fn mvie_with<const D: usize>(
     poly: &HPolytope<D>,
     ws: &mut MvieWorkspace<D>,
