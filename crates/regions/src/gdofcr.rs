@@ -85,7 +85,8 @@ impl Default for RegionParams {
 pub struct AgentView<'a> {
     pub position: Vec3,
     pub reference: Vec3,
-    /// The team's preferred velocity (2-1), used against dynamic obstacles (4-6), (4-8).
+    /// The team's preferred velocity (2-1), used against dynamic obstacles (4-6), (4-8),
+    /// and to tell a team arriving at its reference (slower than `q_max`: within `d_p`).
     pub preferred_velocity: Vec3,
     pub obstacles: &'a [Obstacle],
     /// The agent's avoidance action in its previous iteration (hysteresis), if any.
@@ -409,7 +410,7 @@ impl RegionComputer {
             };
             match self.inflate_toward(view, params, &goal, &bounds, 1.0) {
                 Ok((region, seeds)) => {
-                    let mut g = self.finish(view, region, goal, seeds, alpha_d, 1.0, steps);
+                    let mut g = self.finish(view, params, region, goal, seeds, alpha_d, 1.0, steps);
                     g.admissible_reference = adjusted;
                     return Ok(g);
                 }
@@ -434,7 +435,8 @@ impl RegionComputer {
                 let alpha_c = 1.0 - k as f64 * 0.1;
                 match self.inflate_toward(view, params, &goal, &bounds, alpha_c) {
                     Ok((region, seeds)) => {
-                        let mut g = self.finish(view, region, goal, seeds, alpha_d, alpha_c, steps);
+                        let mut g =
+                            self.finish(view, params, region, goal, seeds, alpha_d, alpha_c, steps);
                         g.admissible_reference = adjusted;
                         return Ok(g);
                     }
@@ -536,6 +538,7 @@ impl RegionComputer {
     fn finish(
         &self,
         view: &AgentView<'_>,
+        params: &RegionParams,
         region: Inflated,
         goal: IntermediateGoal,
         seeds: [Vec4; 2],
@@ -543,7 +546,18 @@ impl RegionComputer {
         alpha_c: f64,
         steps: usize,
     ) -> Gdofcr {
-        let additional = additional_halfspace(&view.position, &goal.p_int_translated);
+        // (4-15) takes the side ahead along `p~_int - p`; on a direct goal `p~_int` is
+        // the team's reference. Within `d_p` of it the team arrives (its preferred
+        // speed drops, (2-1)) and its members surround the reference: "ahead" then
+        // points inwards from every side, members on opposite sides keep opposite
+        // half-spaces whose common part is the strip between them, and a team arriving
+        // in open space splits. A direct goal in the arrival zone therefore has no side
+        // ahead; nor has an avoiding agent whose `p~_int` lies within its own body.
+        let arriving = view.preferred_velocity.norm() < params.q_max * (1.0 - 1e-9);
+        let additional = match goal.action {
+            AvoidanceAction::Direct if arriving => None,
+            _ => additional_halfspace(&view.position, &goal.p_int_translated, params.robot.radius),
+        };
         Gdofcr {
             region,
             goal,

@@ -9,11 +9,18 @@ use crate::mvie::{MvieError, MvieWorkspace, mvie};
 /// part lies ahead of `p` along `p~_int - p`, i.e. `(p~_int - p) . (x - p) >= 0`.
 ///
 /// The printed (4-15) normalises `b` but not `a`; both are normalised here, which is the
-/// half-space the text and Figure 4-7 describe. `None` when `p~_int == p` (no direction).
-pub fn additional_halfspace(p: &Vec3, p_int_translated: &Vec3) -> Option<(Vec4, f64)> {
+/// half-space the text and Figure 4-7 describe. `None` when `p~_int` is within
+/// `min_distance` of `p` (the robot's radius at the call): an agent at its goal has no
+/// side ahead, and the direction of a few millimetres of hover error would cut its
+/// region through itself at random, which once split a team hovering at its reference.
+pub fn additional_halfspace(
+    p: &Vec3,
+    p_int_translated: &Vec3,
+    min_distance: f64,
+) -> Option<(Vec4, f64)> {
     let dir = p_int_translated - p;
     let len = dir.norm();
-    if !len.is_finite() || len <= 1e-12 {
+    if !len.is_finite() || len <= min_distance.max(1e-12) {
         return None;
     }
     let u = dir / len;
@@ -150,12 +157,16 @@ mod tests {
     fn additional_halfspace_keeps_the_side_ahead() {
         let p = Vec3::new(1.0, 2.0, 3.0);
         let ahead = Vec3::new(4.0, 2.0, 3.0);
-        let (a, b) = additional_halfspace(&p, &ahead).unwrap();
+        let (a, b) = additional_halfspace(&p, &ahead, 0.25).unwrap();
         let at = |x: Vec3, t: f64| a.dot(&Vec4::new(x.x, x.y, x.z, t)) <= b + 1e-12;
         assert!(at(p, 0.0), "the agent itself is on the boundary");
         assert!(at(Vec3::new(2.0, -5.0, 9.0), 2.0));
         assert!(!at(Vec3::new(0.5, 2.0, 3.0), 1.0));
         assert!((a.norm() - 1.0).abs() < 1e-12 && a.w == 0.0);
-        assert!(additional_halfspace(&p, &p).is_none());
+        assert!(additional_halfspace(&p, &p, 0.0).is_none());
+        // Within the robot's radius of its goal there is no side ahead.
+        let hover = p + Vec3::new(0.003, -0.002, 0.0);
+        assert!(additional_halfspace(&p, &hover, 0.25).is_none());
+        assert!(additional_halfspace(&p, &hover, 0.0).is_some());
     }
 }

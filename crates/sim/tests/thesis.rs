@@ -125,6 +125,29 @@ fn frontal_start_splits_two_and_two_by_avoidance_action_and_merges_after_the_obs
     assert!(run.metrics.success && run.metrics.merges >= 1);
 }
 
+/// After the frontal split and the merge the team holds its reference for a minute and a
+/// half and stays one team. It once split at 65 s while hovering, from a Chebyshev LP
+/// that called a member's region empty, and members around the reference kept
+/// opposite additional half-spaces (4-15), which split larger teams on arrival.
+#[test]
+fn a_team_holding_its_reference_stays_one_team() {
+    let mut s = scenario("thesis-static-hard.toml");
+    s.duration = 110.0;
+    let frontal = variants_of(&s, Method::Gdofcr)[6];
+    let run = run_scenario(&s, frontal, s.seed).expect("run");
+    let m = &run.metrics;
+    assert!(m.success, "{m:?}");
+    assert_eq!((m.splits, m.merges, m.final_teams), (1, 1, 1), "{m:?}");
+    let merged_at = run
+        .events
+        .iter()
+        .find(|e| matches!(e.event, Event::Merged { .. }))
+        .map(|e| e.time)
+        .expect("a merge");
+    assert!(merged_at < 20.0, "{merged_at}");
+    assert!(run.violations.is_empty(), "{:?}", run.violations);
+}
+
 #[test]
 fn without_obstacle_consensus_the_first_partition_is_not_by_avoidance_action() {
     let s = scenario("thesis-consensus.toml");
