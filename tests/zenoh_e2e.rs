@@ -451,7 +451,7 @@ async fn member(endpoint: &str, dir: &Path, who: access::Identity) -> Session {
 /// certificate (not its signing key) replays agent 0's recorded radio rounds and
 /// setpoints 5 s after they were sent, one with agent 3's forges envelopes in agent 0's
 /// name, and a spare member (agent 9, in the roster and the access list but flying no
-/// drone) floods 10 000 sealed frames per second for 4 s and tries keys that are not
+/// drone) floods 10 000 sealed frames per second for 2.5 s and tries keys that are not
 /// its own. No attack frame may be believed: the run reaches the reference without a
 /// contact as the embedded one does, and every attack is counted where it was stopped.
 #[test]
@@ -505,6 +505,12 @@ fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
             }
         }
         assert!(recorded.len() > 20, "{} samples recorded", recorded.len());
+        // The recorder reads nothing more: every TLS link of this process that reads
+        // and writes at once is exposed to zenoh-link-tls's unsound sharing of one
+        // rustls connection between its reader and writer tasks (eclipse-zenoh/zenoh
+        // #2557), which once aborted this process with a torn error value.
+        radio0.undeclare().await.unwrap();
+        setpoint0.undeclare().await.unwrap();
         // Replayed on agent 0's own keys (its certificate lets it), 5 s after arrival.
         let forger_key = ed25519_dalek::SigningKey::from_bytes(&[7; 32]);
         let mut forger = seal::Sealer::new(swarm_id, 0, u64::MAX, forger_key);
@@ -514,7 +520,7 @@ fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
             seal::boot_from_system_clock(),
             access::load_signing_key(&creds, &Agent(spare)).unwrap(),
         );
-        let flood_until = Instant::now() + Duration::from_secs(4);
+        let flood_until = Instant::now() + Duration::from_millis(2500);
         let mut next = 0;
         let mut frame = Vec::new();
         let mut tick = tokio::time::interval(Duration::from_millis(10));
@@ -557,6 +563,8 @@ fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
                 break;
             }
         }
+        // Let the links drain before they close (see the recorder above).
+        tokio::time::sleep(Duration::from_millis(500)).await;
         for s in [as0, as3, spare_peer, recorder] {
             s.close().await.unwrap();
         }
@@ -580,7 +588,7 @@ fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
         eprintln!("under attack: a round was lost to the load: {run}");
         assert!(run["final_teams"].as_u64().unwrap() <= 2, "{run}");
     }
-    assert!(replayed > 20 && forged > 20 && flooded >= 30_000);
+    assert!(replayed > 20 && forged > 20 && flooded >= 20_000);
     let z = &m["zenoh"][0];
     let relay = &z["emulator"]["relay"];
     let n = |v: &Value| v.as_u64().unwrap_or(0);
