@@ -489,9 +489,12 @@ fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
             .await
             .unwrap();
         let mut watch = Watch::new(&recorder).await;
+        // The run is under way once agent 0, whose rounds are recorded, is heard. (The
+        // recorder needs no link to the other agents; one to agent 3 has once failed to
+        // form within 60 s on a loaded machine, and the run itself flew as in peace.)
         watch
-            .until("telemetry from every agent", Duration::from_secs(60), |m| {
-                m.len() == 4
+            .until("telemetry from agent 0", Duration::from_secs(60), |m| {
+                m.contains_key(&0)
             })
             .await;
         // Record 3 s of agent 0's radio and setpoints, with their arrival times.
