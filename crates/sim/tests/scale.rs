@@ -5,22 +5,14 @@
 //! partners: every agent computes its own regions and formation in every epoch, nobody
 //! touches, and teams change hands as the method says.
 
-use std::path::Path;
+mod common;
 
 use protocol::Event;
-use sim::{Scenario, run_scenario};
-
-fn scenario(name: &str) -> Scenario {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../configs/scenarios")
-        .join(name);
-    let text = std::fs::read_to_string(&path).expect("scenario file");
-    Scenario::from_toml_str(&text).expect("valid scenario")
-}
+use sim::run_scenario;
 
 #[test]
 fn a_hundred_and_twenty_eight_drones_split_and_merge_without_contact() {
-    let mut s = scenario("swarm-128.toml");
+    let mut s = common::load("swarm-128.toml");
     assert_eq!(s.agents.len(), 128);
     assert_eq!(s.teams.len(), 16);
     s.duration = 16.0;

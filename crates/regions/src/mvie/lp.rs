@@ -94,8 +94,7 @@ impl Tableau {
     /// chain of pivots that found the basis accumulates rounding; one elimination from
     /// the data does not. Fails when the basis matrix is numerically singular.
     pub(crate) fn reinvert(&mut self, cost: impl Fn(usize) -> f64) -> Result<(), LpStatus> {
-        let (rows, cols, w) = (self.rows, self.cols, self.width());
-        let obj = rows * w;
+        let rows = self.rows;
         if self.original.len() != self.t.len() {
             return Err(LpStatus::PivotCap);
         }
@@ -120,6 +119,14 @@ impl Tableau {
             assigned[pr] = true;
             self.pivot(pr, pc);
         }
+        self.phase_two(cost)
+    }
+
+    /// Phase II from the current basis: the reduced costs of `cost` (artificials
+    /// excluded from entering), then pivots to the optimum.
+    fn phase_two(&mut self, cost: impl Fn(usize) -> f64) -> Result<(), LpStatus> {
+        let (rows, cols, w) = (self.rows, self.cols, self.width());
+        let obj = rows * w;
         for j in 0..w {
             self.t[obj + j] = 0.0;
         }
@@ -270,28 +277,7 @@ impl Tableau {
                 }
             }
         }
-        // Phase II: reduced costs of `c`, artificials excluded from entering.
-        let mut cmax: f64 = 1.0;
-        for j in 0..w {
-            self.t[obj + j] = 0.0;
-        }
-        for j in 0..cols {
-            let cj = cost(j);
-            cmax = cmax.max(cj.abs());
-            self.t[obj + j] = cj;
-        }
-        for r in 0..rows {
-            let b = self.basis[r];
-            if b < cols {
-                let cb = cost(b);
-                if cb != 0.0 {
-                    for j in 0..w {
-                        self.t[obj + j] -= cb * self.t[r * w + j];
-                    }
-                }
-            }
-        }
-        self.iterate(cols, 1e-13 * cmax)?;
+        self.phase_two(cost)?;
         Ok(-self.t[obj + w - 1])
     }
 
