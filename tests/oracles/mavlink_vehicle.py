@@ -31,7 +31,10 @@ AP_STABILIZE, AP_GUIDED, AP_LAND = 0, 4, 9
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--stack", choices=["px4", "ardupilot", "generic"], required=True)
-    ap.add_argument("--connect", required=True, help="the gateway's udpin address")
+    link = ap.add_mutually_exclusive_group(required=True)
+    link.add_argument("--connect", help="the gateway's udpin address")
+    link.add_argument("--device", help="a serial port (pyserial), e.g. a pseudo-terminal")
+    ap.add_argument("--baud", type=int, default=57600)
     ap.add_argument("--log", required=True)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--signing-key", help="64 hex digits")
@@ -39,7 +42,11 @@ def main():
     args = ap.parse_args()
 
     conn = mavutil.mavlink_connection(
-        "udpout:" + args.connect, source_system=1, source_component=1, dialect="ardupilotmega"
+        args.device if args.device else "udpout:" + args.connect,
+        baud=args.baud,
+        source_system=1,
+        source_component=1,
+        dialect="ardupilotmega",
     )
     if args.signing_key:
         conn.setup_signing(

@@ -30,6 +30,8 @@ pub struct GatewayFile {
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum VehicleConfig {
     Mavlink(MavlinkConfig),
+    /// A Parrot Bebop 2 over its own protocol (ARSDK3 on Wi-Fi).
+    Bebop(BebopConfig),
 }
 
 /// Which flight stack's conventions to use.
@@ -49,7 +51,7 @@ pub enum StackChoice {
 #[serde(deny_unknown_fields)]
 pub struct MavlinkConfig {
     /// `udpin:ADDR:PORT` (listen; the vehicle's address is learnt from its first
-    /// datagram), `udpout:ADDR:PORT` or `tcpout:ADDR:PORT`.
+    /// datagram), `udpout:ADDR:PORT`, `tcpout:ADDR:PORT` or `serial:DEVICE:BAUD`.
     pub url: String,
     #[serde(default)]
     pub stack: StackChoice,
@@ -78,6 +80,100 @@ pub struct MavlinkConfig {
     /// Seconds without a heartbeat before the link counts as lost.
     #[serde(default = "default_link_timeout")]
     pub link_timeout: f64,
+}
+
+/// A Parrot Bebop 2, flown by PCMD (attitude and climb-rate percentages) from a
+/// velocity loop on the motion-capture pose.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BebopConfig {
+    /// The drone's address (its own access point gives it 192.168.42.1).
+    #[serde(default = "default_bebop_address")]
+    pub address: String,
+    /// The drone's TCP port for the discovery handshake.
+    #[serde(default = "default_discovery_port")]
+    pub discovery_port: u16,
+    /// Our UDP port for the drone's frames (0: any free port, told in the handshake).
+    #[serde(default = "default_d2c_port")]
+    pub d2c_port: u16,
+    /// Height (m, swarm frame) to climb to after the drone's own take-off.
+    #[serde(default = "default_takeoff_height")]
+    pub takeoff_height: f64,
+    /// PCMD per second (Parrot's SDK sends 20).
+    #[serde(default = "default_setpoint_rate")]
+    pub pcmd_rate: f64,
+    /// The tilt of 100 % roll or pitch (degrees), set on the drone at connection.
+    #[serde(default = "default_max_tilt_deg")]
+    pub max_tilt_deg: f64,
+    /// The climb rate of 100 % gaz (m/s), set on the drone at connection.
+    #[serde(default = "default_max_vertical_speed")]
+    pub max_vertical_speed: f64,
+    /// The yaw rate of 100 % yaw (degrees/s), set on the drone at connection.
+    #[serde(default = "default_max_yaw_rate_deg")]
+    pub max_yaw_rate_deg: f64,
+    /// Velocity per metre of position error (1/s) added to the commanded velocity.
+    #[serde(default = "default_position_gain")]
+    pub position_gain: f64,
+    /// Acceleration per m/s of velocity error (1/s), turned into tilt.
+    #[serde(default = "default_velocity_gain")]
+    pub velocity_gain: f64,
+    /// Yaw rate per radian of heading error (1/s).
+    #[serde(default = "default_yaw_gain")]
+    pub yaw_gain: f64,
+    /// The heading in flight, ENU degrees (counter-clockwise from east).
+    #[serde(default)]
+    pub yaw_deg: f64,
+    /// Seconds without any frame from the drone before the link counts as lost.
+    #[serde(default = "default_link_timeout")]
+    pub link_timeout: f64,
+}
+
+fn default_bebop_address() -> String {
+    "192.168.42.1".into()
+}
+fn default_discovery_port() -> u16 {
+    44444
+}
+fn default_d2c_port() -> u16 {
+    43210
+}
+fn default_max_tilt_deg() -> f64 {
+    10.0
+}
+fn default_max_vertical_speed() -> f64 {
+    1.0
+}
+fn default_max_yaw_rate_deg() -> f64 {
+    90.0
+}
+fn default_position_gain() -> f64 {
+    1.0
+}
+fn default_velocity_gain() -> f64 {
+    2.0
+}
+fn default_yaw_gain() -> f64 {
+    1.0
+}
+
+impl Default for BebopConfig {
+    fn default() -> Self {
+        Self {
+            address: default_bebop_address(),
+            discovery_port: default_discovery_port(),
+            d2c_port: default_d2c_port(),
+            takeoff_height: default_takeoff_height(),
+            pcmd_rate: default_setpoint_rate(),
+            max_tilt_deg: default_max_tilt_deg(),
+            max_vertical_speed: default_max_vertical_speed(),
+            max_yaw_rate_deg: default_max_yaw_rate_deg(),
+            position_gain: default_position_gain(),
+            velocity_gain: default_velocity_gain(),
+            yaw_gain: default_yaw_gain(),
+            yaw_deg: 0.0,
+            link_timeout: default_link_timeout(),
+        }
+    }
 }
 
 fn default_system_id() -> u8 {
@@ -177,6 +273,9 @@ pub enum MocapSource {
     None,
     /// `MocapPose` samples on a Zenoh key (default `mocap/<agent>` of the swarm).
     Zenoh { key: Option<String> },
+    /// OptiTrack Motive's NatNet stream, read by the gateway itself
+    /// ([`crate::natnet_source`]): one rigid body, converted from Motive's y-up frame.
+    Natnet(crate::natnet_source::NatNetConfig),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -245,6 +344,10 @@ impl GatewayFile {
     }
 
     pub fn validate(&self) -> Result<(), ConfigError> {
+        if let MocapSource::Natnet(n) = &self.mocap.source {
+            n.validate()
+                .map_err(|reason| invalid("mocap.source", n, reason))?;
+        }
         let s = &self.safety;
         let positive = |key, v: f64| {
             if v.is_finite() && v > 0.0 {
@@ -272,7 +375,13 @@ impl GatewayFile {
                 "must be after hold_after and at most 3 s",
             ));
         }
-        let VehicleConfig::Mavlink(m) = &self.vehicle;
+        let m = match &self.vehicle {
+            VehicleConfig::Mavlink(m) => m,
+            VehicleConfig::Bebop(b) => {
+                self.validate_bebop(b)?;
+                return self.validate_geofence();
+            }
+        };
         parse_url(&m.url).map_err(|reason| invalid("vehicle.url", &m.url, reason))?;
         positive("vehicle.takeoff_height", m.takeoff_height)?;
         positive("vehicle.link_timeout", m.link_timeout)?;
@@ -308,6 +417,10 @@ impl GatewayFile {
                 "0 is the broadcast id",
             ));
         }
+        self.validate_geofence()
+    }
+
+    fn validate_geofence(&self) -> Result<(), ConfigError> {
         let g = &self.geofence;
         if g.file.is_some() && (g.min.is_some() || g.max.is_some()) {
             return Err(invalid(
@@ -327,6 +440,99 @@ impl GatewayFile {
         }
         Ok(())
     }
+
+    fn validate_bebop(&self, b: &BebopConfig) -> Result<(), ConfigError> {
+        let positive = |key, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(invalid(key, v, "must be a positive number"))
+            }
+        };
+        let within = |key, v: f64, lo: f64, hi: f64, reason| {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(invalid(key, v, reason))
+            }
+        };
+        if b.address.is_empty() || b.address.contains(char::is_whitespace) {
+            return Err(invalid(
+                "vehicle.address",
+                &b.address,
+                "a host name or IP address",
+            ));
+        }
+        if b.discovery_port == 0 {
+            return Err(invalid(
+                "vehicle.discovery_port",
+                b.discovery_port,
+                "not a port",
+            ));
+        }
+        positive("vehicle.takeoff_height", b.takeoff_height)?;
+        positive("vehicle.link_timeout", b.link_timeout)?;
+        positive("vehicle.position_gain", b.position_gain)?;
+        positive("vehicle.velocity_gain", b.velocity_gain)?;
+        positive("vehicle.yaw_gain", b.yaw_gain)?;
+        // The Bebop 2's own ranges for these settings.
+        within(
+            "vehicle.max_tilt_deg",
+            b.max_tilt_deg,
+            5.0,
+            30.0,
+            "the Bebop takes 5 to 30 degrees",
+        )?;
+        within(
+            "vehicle.max_vertical_speed",
+            b.max_vertical_speed,
+            0.5,
+            6.0,
+            "the Bebop takes 0.5 to 6 m/s",
+        )?;
+        within(
+            "vehicle.max_yaw_rate_deg",
+            b.max_yaw_rate_deg,
+            10.0,
+            200.0,
+            "the Bebop takes 10 to 200 degrees/s",
+        )?;
+        within(
+            "vehicle.pcmd_rate",
+            b.pcmd_rate,
+            10.0,
+            50.0,
+            "must be between 10 and 50 Hz",
+        )?;
+        // One PCMD period must fit well inside the hold deadline.
+        if 1.0 / b.pcmd_rate > 0.5 - self.safety.hold_after + 1e-9 {
+            return Err(invalid(
+                "vehicle.pcmd_rate",
+                b.pcmd_rate,
+                "hold_after plus one PCMD period must not exceed 0.5 s",
+            ));
+        }
+        if !b.yaw_deg.is_finite() {
+            return Err(invalid("vehicle.yaw_deg", b.yaw_deg, "not finite"));
+        }
+        // The Bebop's own odometry (optical flow, sonar) drifts by decimetres: a
+        // formation needs an external pose.
+        if self.mocap.source == MocapSource::None {
+            return Err(invalid(
+                "mocap.source",
+                "none",
+                "a Bebop flies on motion capture: give a [mocap] source (zenoh or natnet)",
+            ));
+        }
+        if self.mocap.forward != MocapForward::None {
+            return Err(invalid(
+                "mocap.forward",
+                self.mocap.forward,
+                "a Bebop takes no external pose: leave forward out",
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// The transport of a vehicle link.
@@ -335,12 +541,34 @@ pub enum LinkUrl {
     UdpIn(String),
     UdpOut(String),
     TcpOut(String),
+    /// A serial port (a USB or UART link to the autopilot's TELEM port) and its baud rate.
+    Serial {
+        path: String,
+        baud: u32,
+    },
 }
 
 pub fn parse_url(url: &str) -> Result<LinkUrl, &'static str> {
-    let (scheme, addr) = url
-        .split_once(':')
-        .ok_or("expected udpin:ADDR:PORT, udpout:ADDR:PORT or tcpout:ADDR:PORT")?;
+    const EXPECTED: &str =
+        "expected udpin:ADDR:PORT, udpout:ADDR:PORT, tcpout:ADDR:PORT or serial:DEVICE:BAUD";
+    let (scheme, addr) = url.split_once(':').ok_or(EXPECTED)?;
+    if scheme == "serial" {
+        let (path, baud) = addr
+            .rsplit_once(':')
+            .ok_or("a serial link is serial:DEVICE:BAUD, e.g. serial:/dev/ttyACM0:921600")?;
+        let baud = baud
+            .parse::<u32>()
+            .ok()
+            .filter(|&b| b > 0)
+            .ok_or("the baud rate must be a positive whole number, e.g. 921600")?;
+        if path.is_empty() {
+            return Err("the serial device is empty");
+        }
+        return Ok(LinkUrl::Serial {
+            path: path.to_string(),
+            baud,
+        });
+    }
     let addr_ok = addr
         .rsplit_once(':')
         .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok());
@@ -351,7 +579,7 @@ pub fn parse_url(url: &str) -> Result<LinkUrl, &'static str> {
         "udpin" => Ok(LinkUrl::UdpIn(addr.to_string())),
         "udpout" => Ok(LinkUrl::UdpOut(addr.to_string())),
         "tcpout" => Ok(LinkUrl::TcpOut(addr.to_string())),
-        _ => Err("the scheme must be udpin, udpout or tcpout (serial: through mavlink-router)"),
+        _ => Err(EXPECTED),
     }
 }
 
@@ -388,60 +616,127 @@ pub struct GatewaySetup {
     pub mocap: MocapConfig,
 }
 
-impl GatewaySetup {
-    /// Reads the gateway file at `path`, its agent file and its geofence.
+/// What a Bebop gateway needs, resolved like [`GatewaySetup`].
+#[derive(Debug, Clone)]
+pub struct BebopSetup {
+    pub agent: protocol::AgentId,
+    pub swarm_id: u32,
+    pub epoch_unix_s: Option<u64>,
+    pub fence: crate::safety::Fence,
+    pub safety: SafetyConfig,
+    pub bebop: BebopConfig,
+    pub mocap: MocapConfig,
+}
+
+/// A gateway file resolved for its kind of vehicle.
+#[derive(Debug, Clone)]
+pub enum VehicleSetup {
+    Mavlink(GatewaySetup),
+    Bebop(BebopSetup),
+}
+
+impl VehicleSetup {
+    /// Reads the gateway file at `path` (any vehicle kind), its agent file and its
+    /// geofence.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let file = GatewayFile::from_toml_str(&read(path)?, path)?;
-        let dir = path.parent().unwrap_or(Path::new("."));
-        let agent_path = dir.join(&file.agent_file);
-        let agent = scenario::AgentFile::from_toml_str(&read(&agent_path)?).map_err(|source| {
-            ConfigError::Agent {
-                path: agent_path.clone(),
-                source,
+        let (file, common) = load_common(path)?;
+        match file.vehicle {
+            VehicleConfig::Mavlink(mavlink) => {
+                let dir = path.parent().unwrap_or(Path::new("."));
+                let signing_key = match &mavlink.signing_key {
+                    Some(p) => Some(read_signing_key(&dir.join(p))?),
+                    None => None,
+                };
+                Ok(Self::Mavlink(GatewaySetup {
+                    agent: common.agent,
+                    swarm_id: common.swarm_id,
+                    epoch_unix_s: common.epoch_unix_s,
+                    fence: common.fence,
+                    safety: file.safety,
+                    mavlink,
+                    signing_key,
+                    mocap: file.mocap,
+                }))
             }
-        })?;
-        let g = &file.geofence;
-        let (min, max) = match (&g.file, g.min, g.max) {
-            (Some(fence), _, _) => {
-                let fence_path = dir.join(fence);
-                let f: FenceFile =
-                    toml::from_str(&read(&fence_path)?).map_err(|source| ConfigError::Parse {
-                        path: fence_path.clone(),
-                        source,
-                    })?;
-                (f.min, f.max)
-            }
-            (None, Some(min), Some(max)) => (min, max),
-            _ => {
-                let w = agent.workspace.as_ref().ok_or_else(|| {
-                    invalid(
-                        "geofence",
-                        "none",
-                        "the agent file has no [workspace]: give geofence.min and max or file",
-                    )
-                })?;
-                ([w.min.x, w.min.y, w.min.z], [w.max.x, w.max.y, w.max.z])
-            }
-        };
-        check_box("geofence", min, max, g.margin)?;
-        let m = Vec3::from(min) + Vec3::repeat(g.margin);
-        let n = Vec3::from(max) - Vec3::repeat(g.margin);
-        let VehicleConfig::Mavlink(mavlink) = file.vehicle;
-        let signing_key = match &mavlink.signing_key {
-            Some(p) => Some(read_signing_key(&dir.join(p))?),
-            None => None,
-        };
-        Ok(Self {
-            agent: agent.id,
-            swarm_id: agent.swarm_id,
-            epoch_unix_s: agent.clock.map(|c| c.epoch),
-            fence: crate::safety::Fence { min: m, max: n },
-            safety: file.safety,
-            mavlink,
-            signing_key,
-            mocap: file.mocap,
-        })
+            VehicleConfig::Bebop(bebop) => Ok(Self::Bebop(BebopSetup {
+                agent: common.agent,
+                swarm_id: common.swarm_id,
+                epoch_unix_s: common.epoch_unix_s,
+                fence: common.fence,
+                safety: file.safety,
+                bebop,
+                mocap: file.mocap,
+            })),
+        }
     }
+}
+
+/// The agent's identity and the geofence, common to every vehicle kind.
+struct Common {
+    agent: protocol::AgentId,
+    swarm_id: u32,
+    epoch_unix_s: Option<u64>,
+    fence: crate::safety::Fence,
+}
+
+impl GatewaySetup {
+    /// Reads the gateway file at `path` (a MAVLink vehicle), its agent file and its
+    /// geofence. A file of another vehicle kind is refused: see [`VehicleSetup::load`].
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        match VehicleSetup::load(path)? {
+            VehicleSetup::Mavlink(setup) => Ok(setup),
+            VehicleSetup::Bebop(_) => Err(invalid(
+                "vehicle.kind",
+                "bebop",
+                "not a MAVLink vehicle (load it with VehicleSetup::load)",
+            )),
+        }
+    }
+}
+
+fn load_common(path: &Path) -> Result<(GatewayFile, Common), ConfigError> {
+    let file = GatewayFile::from_toml_str(&read(path)?, path)?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let agent_path = dir.join(&file.agent_file);
+    let agent = scenario::AgentFile::from_toml_str(&read(&agent_path)?).map_err(|source| {
+        ConfigError::Agent {
+            path: agent_path.clone(),
+            source,
+        }
+    })?;
+    let g = &file.geofence;
+    let (min, max) = match (&g.file, g.min, g.max) {
+        (Some(fence), _, _) => {
+            let fence_path = dir.join(fence);
+            let f: FenceFile =
+                toml::from_str(&read(&fence_path)?).map_err(|source| ConfigError::Parse {
+                    path: fence_path.clone(),
+                    source,
+                })?;
+            (f.min, f.max)
+        }
+        (None, Some(min), Some(max)) => (min, max),
+        _ => {
+            let w = agent.workspace.as_ref().ok_or_else(|| {
+                invalid(
+                    "geofence",
+                    "none",
+                    "the agent file has no [workspace]: give geofence.min and max or file",
+                )
+            })?;
+            ([w.min.x, w.min.y, w.min.z], [w.max.x, w.max.y, w.max.z])
+        }
+    };
+    check_box("geofence", min, max, g.margin)?;
+    let m = Vec3::from(min) + Vec3::repeat(g.margin);
+    let n = Vec3::from(max) - Vec3::repeat(g.margin);
+    let common = Common {
+        agent: agent.id,
+        swarm_id: agent.swarm_id,
+        epoch_unix_s: agent.clock.map(|c| c.epoch),
+        fence: crate::safety::Fence { min: m, max: n },
+    };
+    Ok((file, common))
 }
 
 fn read(path: &Path) -> Result<String, ConfigError> {
@@ -510,6 +805,41 @@ mod tests {
         let mocap = GatewaySetup::load(&deploy("px4-mocap.toml")).unwrap();
         assert_eq!(mocap.mocap.source, MocapSource::Zenoh { key: None });
         assert_eq!(mocap.mocap.forward, MocapForward::Odometry);
+        let natnet = GatewaySetup::load(&deploy("px4-natnet.toml")).unwrap();
+        assert_eq!(
+            parse_url(&natnet.mavlink.url),
+            Ok(LinkUrl::Serial {
+                path: "/dev/ttyUSB0".into(),
+                baud: 921600
+            })
+        );
+        let MocapSource::Natnet(n) = &natnet.mocap.source else {
+            panic!("{:?}", natnet.mocap.source);
+        };
+        assert_eq!((n.rigid_body_id, n.data_port), (4, 1511));
+        assert_eq!(n.server, std::net::Ipv4Addr::new(192, 168, 1, 10));
+    }
+
+    #[test]
+    fn serial_links_name_a_device_and_a_baud_rate() {
+        assert_eq!(
+            parse_url("serial:/dev/serial/by-id/usb-PX4:921600"),
+            Ok(LinkUrl::Serial {
+                path: "/dev/serial/by-id/usb-PX4".into(),
+                baud: 921600
+            })
+        );
+        for bad in [
+            "serial:/dev/ttyACM0",
+            "serial::57600",
+            "serial:/dev/ttyACM0:0",
+            "serial:/dev/ttyACM0:fast",
+        ] {
+            assert!(parse_url(bad).is_err(), "{bad}");
+        }
+        let text = MINIMAL.replace("udpin:0.0.0.0:14540", "serial:/dev/ttyACM0:57600x");
+        let e = parse(&text).unwrap_err();
+        assert!(e.to_string().contains("vehicle.url"), "{e}");
     }
 
     fn parse(text: &str) -> Result<GatewayFile, ConfigError> {
@@ -548,6 +878,62 @@ mod tests {
                 .to_string()
                 .starts_with("vehicle.setpoint_rate")
         );
+    }
+
+    #[test]
+    fn the_bebop_example_loads_and_the_mavlink_loader_refuses_it() {
+        let path = deploy("bebop-mocap.toml");
+        let VehicleSetup::Bebop(bebop) = VehicleSetup::load(&path).unwrap() else {
+            panic!("not a bebop");
+        };
+        assert_eq!(bebop.bebop, BebopConfig::default());
+        assert_eq!(bebop.mocap.source, MocapSource::Zenoh { key: None });
+        assert_eq!(bebop.fence.min, Vec3::new(0.3, 0.3, 0.3));
+        let e = GatewaySetup::load(&path).unwrap_err().to_string();
+        assert!(e.starts_with("vehicle.kind = "), "{e}");
+        assert!(matches!(
+            VehicleSetup::load(&deploy("px4.toml")).unwrap(),
+            VehicleSetup::Mavlink(_)
+        ));
+    }
+
+    const BEBOP: &str = "agent_file = \"a.toml\"\n[mocap]\nsource = { kind = \"zenoh\" }\n[vehicle]\nkind = \"bebop\"\n";
+
+    #[test]
+    fn bad_bebop_files_name_the_key() {
+        assert_eq!(
+            parse(BEBOP).unwrap().vehicle,
+            VehicleConfig::Bebop(BebopConfig::default())
+        );
+        let unknown = parse(&format!("{BEBOP}url = \"udpin:0.0.0.0:1\"\n")).unwrap_err();
+        assert!(matches!(unknown, ConfigError::Parse { .. }), "{unknown}");
+        let no_mocap = BEBOP.replace("[mocap]\nsource = { kind = \"zenoh\" }\n", "");
+        let e = parse(&no_mocap).unwrap_err().to_string();
+        assert!(
+            e.starts_with("mocap.source = ") && e.contains("motion capture"),
+            "{e}"
+        );
+        let cases = [
+            ("max_tilt_deg = 45.0\n", "vehicle.max_tilt_deg"),
+            ("max_vertical_speed = 0.0\n", "vehicle.max_vertical_speed"),
+            ("max_yaw_rate_deg = 500.0\n", "vehicle.max_yaw_rate_deg"),
+            ("pcmd_rate = 5.0\n", "vehicle.pcmd_rate"),
+            ("velocity_gain = -1.0\n", "vehicle.velocity_gain"),
+            ("link_timeout = nan\n", "vehicle.link_timeout"),
+            ("address = \"\"\n", "vehicle.address"),
+            ("discovery_port = 0\n", "vehicle.discovery_port"),
+            ("yaw_deg = inf\n", "vehicle.yaw_deg"),
+        ];
+        for (extra, key) in cases {
+            let e = parse(&format!("{BEBOP}{extra}")).unwrap_err().to_string();
+            assert!(e.starts_with(&format!("{key} = ")), "{extra}: {e}");
+        }
+        let forward = BEBOP.replace(
+            "source = { kind = \"zenoh\" }\n",
+            "source = { kind = \"zenoh\" }\nforward = \"odometry\"\n",
+        );
+        let e = parse(&forward).unwrap_err().to_string();
+        assert!(e.starts_with("mocap.forward = "), "{e}");
     }
 
     #[test]

@@ -2,6 +2,7 @@
 //!
 //! ```text
 //! swarm-gateway run --config configs/deploy/px4-sitl.toml --zenoh-config configs/zenoh/lan.json5
+//! swarm-gateway run --config configs/deploy/bebop-mocap.toml --zenoh-config configs/zenoh/lan.json5
 //! swarm-gateway emergency land-all --swarm-id 1 --zenoh-config configs/zenoh/lan.json5
 //! swarm-gateway emergency cut --agent 2 --swarm-id 1 --zenoh-config configs/zenoh/lan.json5
 //! ```
@@ -10,7 +11,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use swarm_gateway::config::GatewaySetup;
+use swarm_gateway::config::{BebopSetup, VehicleSetup};
 use swarm_gateway::safety::Emergency;
 use transport::SessionOverrides;
 use transport::keys::Keys;
@@ -19,7 +20,7 @@ use transport::keys::Keys;
 #[command(
     name = "swarm-gateway",
     version,
-    about = "A real vehicle (PX4 or ArduPilot over MAVLink) behind one agent, as a Zenoh peer"
+    about = "A real vehicle (PX4 or ArduPilot over MAVLink, a Parrot Bebop 2 over ARSDK3) behind one agent, as a Zenoh peer"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -98,6 +99,56 @@ impl ZenohArgs {
     }
 }
 
+/// A Setpoint opener from `--credentials`: in a closed swarm the vehicle flies only by
+/// its agent's sealed setpoints.
+fn setpoint_opener(zenoh: &ZenohArgs, swarm_id: u32) -> Result<Option<seal::Opener>> {
+    match &zenoh.credentials {
+        Some(dir) => Ok(Some(
+            transport::seals::opener(dir, swarm_id, seal::Channel::Setpoint)
+                .with_context(|| format!("the setpoint opener from {}", dir.display()))?,
+        )),
+        None => Ok(None),
+    }
+}
+
+/// `run` for a Bebop: `--check` prints the resolved file; otherwise flies until a signal.
+async fn run_bebop(setup: BebopSetup, check: bool, zenoh: ZenohArgs) -> Result<()> {
+    let b = &setup.bebop;
+    if check {
+        println!(
+            "agent {} of swarm {}: bebop at {}:{} (d2c port {}), take-off to {} m, PCMD at {} Hz (max tilt {} deg, vertical {} m/s, yaw {} deg/s), geofence {:?}..{:?}, watchdog hold {} s / land {} s, mocap {:?}",
+            setup.agent,
+            setup.swarm_id,
+            b.address,
+            b.discovery_port,
+            b.d2c_port,
+            b.takeoff_height,
+            b.pcmd_rate,
+            b.max_tilt_deg,
+            b.max_vertical_speed,
+            b.max_yaw_rate_deg,
+            setup.fence.min.as_slice(),
+            setup.fence.max.as_slice(),
+            setup.safety.hold_after,
+            setup.safety.land_after,
+            setup.mocap.source,
+        );
+        return Ok(());
+    }
+    let opener = setpoint_opener(&zenoh, setup.swarm_id)?;
+    let session = zenoh.open(access::Identity::Gateway(setup.agent)).await?;
+    let state =
+        swarm_gateway::run::run_bebop_sealed(setup, &session, opener, transport::shutdown_signal())
+            .await;
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow::anyhow!("closing the zenoh session: {e}"))?;
+    let state = state?;
+    tracing::info!(phase = %state.phase, counters = ?state.counters, "stopped");
+    Ok(())
+}
+
 #[tokio::main(flavor = "multi_thread")]
 async fn main() -> Result<()> {
     transport::init_logging();
@@ -107,8 +158,12 @@ async fn main() -> Result<()> {
             check,
             zenoh,
         } => {
-            let setup = GatewaySetup::load(&config)
-                .with_context(|| format!("gateway file {}", config.display()))?;
+            let setup = match VehicleSetup::load(&config)
+                .with_context(|| format!("gateway file {}", config.display()))?
+            {
+                VehicleSetup::Mavlink(setup) => setup,
+                VehicleSetup::Bebop(setup) => return run_bebop(setup, check, zenoh).await,
+            };
             if check {
                 println!(
                     "agent {} of swarm {}: {} ({:?}), take-off to {} m, setpoints at {} Hz, geofence {:?}..{:?}, watchdog hold {} s / land {} s, signing {}",
@@ -130,14 +185,7 @@ async fn main() -> Result<()> {
                 );
                 return Ok(());
             }
-            let opener = match &zenoh.credentials {
-                // A closed swarm: the vehicle flies only by its agent's sealed setpoints.
-                Some(dir) => Some(
-                    transport::seals::opener(dir, setup.swarm_id, seal::Channel::Setpoint)
-                        .with_context(|| format!("the setpoint opener from {}", dir.display()))?,
-                ),
-                None => None,
-            };
+            let opener = setpoint_opener(&zenoh, setup.swarm_id)?;
             let session = zenoh.open(access::Identity::Gateway(setup.agent)).await?;
             let state = swarm_gateway::run::run_sealed(
                 setup,

@@ -1,6 +1,7 @@
 //! The gateway's loop: the vehicle link, the safety core and the vehicle session on one
 //! ticker at the setpoint rate ([`drive`], channels in and out, no Zenoh), and the Zenoh
-//! wiring around it ([`run`]).
+//! wiring around it ([`run`]). A Bebop has its own loop on the same channels
+//! ([`drive_bebop`], [`run_bebop`]).
 //!
 //! On shutdown (SIGTERM, Ctrl-C) a flying vehicle is landed first: the loop goes on
 //! until it is on the ground (at most [`SHUTDOWN_LAND_TIMEOUT_S`]); a second signal
@@ -18,11 +19,15 @@ use transport::messages::{self, Pose, Setpoint};
 use crate::autopilot::codec::Codec;
 use crate::autopilot::link::{Framing, Link};
 use crate::autopilot::vehicle::{Phase, VehicleEvent, VehicleSession};
-use crate::config::{GatewaySetup, MocapForward, MocapSource, parse_url};
+pub use crate::bebop::drive_bebop;
+use crate::config::{BebopSetup, GatewaySetup, MocapConfig, MocapForward, MocapSource, parse_url};
 use crate::messages::{GatewayState, MocapPose};
+use crate::natnet_source;
 use crate::safety::{Emergency, SafetyMode, Supervisor};
 
 pub const SHUTDOWN_LAND_TIMEOUT_S: f64 = 30.0;
+/// How long a shutdown waits, once landed, for the autopilot to disarm itself.
+pub const DISARM_GRACE_S: f64 = 5.0;
 /// State reports per second.
 const STATE_RATE: f64 = 2.0;
 
@@ -59,6 +64,8 @@ pub enum GatewayError {
     Zenoh(String),
     #[error(transparent)]
     Session(#[from] transport::SessionError),
+    #[error(transparent)]
+    Mocap(#[from] natnet_source::NatNetSourceError),
 }
 
 fn decode_setpoint(bytes: &[u8]) -> Input {
@@ -70,7 +77,7 @@ fn decode_setpoint(bytes: &[u8]) -> Input {
 
 /// The swarm's time of a local instant: seconds since the epoch when there is one, the
 /// gateway's own seconds otherwise.
-fn swarm_now(epoch: Option<u64>, start: Instant, local: f64) -> f64 {
+pub(crate) fn swarm_now(epoch: Option<u64>, start: Instant, local: f64) -> f64 {
     match epoch {
         Some(e) => {
             let ns = std::time::SystemTime::now()
@@ -110,6 +117,7 @@ pub async fn drive(
     let mut rejected_zenoh = 0u64;
     let mut last_state = f64::NEG_INFINITY;
     let mut stopping_since: Option<f64> = None;
+    let mut landed_since: Option<f64> = None;
     let mut inputs_open = true;
     loop {
         tokio::select! {
@@ -191,8 +199,18 @@ pub async fn drive(
                     let _ = outputs.try_send(Output::State(Box::new(state)));
                 }
                 if let Some(since) = stopping_since {
-                    let down = !session.state().armed && !matches!(session.phase(), Phase::Landing)
-                        || matches!(session.phase(), Phase::Landed | Phase::WaitingForHeartbeat | Phase::WaitingForAgent | Phase::Failed(_));
+                    // Landed is on the ground; down is disarmed too (PX4 disarms 2 s after
+                    // touching down), or landed for DISARM_GRACE_S on a stack that waits.
+                    let armed = session.state().armed;
+                    if *session.phase() != Phase::Landed {
+                        landed_since = None;
+                    } else if landed_since.is_none() {
+                        landed_since = Some(now);
+                    }
+                    let landed_long = landed_since.is_some_and(|t| now - t > DISARM_GRACE_S);
+                    let down = !armed && !matches!(session.phase(), Phase::Landing)
+                        || *session.phase() == Phase::Landed && (!armed || landed_long)
+                        || matches!(session.phase(), Phase::WaitingForHeartbeat | Phase::WaitingForAgent | Phase::Failed(_));
                     if down || now - since > SHUTDOWN_LAND_TIMEOUT_S || !session.link_up(now) {
                         return state_report(&setup, &session, &supervisor, &codec, &link, rejected_zenoh, swarm_now(setup.epoch_unix_s, start, now), now);
                     }
@@ -252,8 +270,6 @@ pub async fn run_sealed(
     setpoint_opener: Option<seal::Opener>,
     shutdown: impl Future<Output = ()>,
 ) -> Result<GatewayState, GatewayError> {
-    let keys = Keys::new(setup.swarm_id);
-    let agent = setup.agent;
     let url = setup.mavlink.url.clone();
     let parsed = parse_url(&url).map_err(|reason| GatewayError::Url {
         url: url.clone(),
@@ -265,6 +281,85 @@ pub async fn run_sealed(
             url: url.clone(),
             source,
         })?;
+    info!(agent = setup.agent, url = %url, local = ?link.local_addr(), "gateway running");
+    let wiring = Wiring {
+        agent: setup.agent,
+        swarm_id: setup.swarm_id,
+        epoch_unix_s: setup.epoch_unix_s,
+        mocap: setup.mocap.clone(),
+    };
+    serve(
+        wiring,
+        session,
+        setpoint_opener,
+        shutdown,
+        move |rx, out_tx| tokio::spawn(drive(setup, link, rx, out_tx)),
+    )
+    .await
+}
+
+/// [`run`] for a Bebop ([`drive_bebop`]).
+pub async fn run_bebop(
+    setup: BebopSetup,
+    session: &zenoh::Session,
+    shutdown: impl Future<Output = ()>,
+) -> Result<GatewayState, GatewayError> {
+    run_bebop_sealed(setup, session, None, shutdown).await
+}
+
+/// [`run_sealed`] for a Bebop ([`drive_bebop`]).
+pub async fn run_bebop_sealed(
+    setup: BebopSetup,
+    session: &zenoh::Session,
+    setpoint_opener: Option<seal::Opener>,
+    shutdown: impl Future<Output = ()>,
+) -> Result<GatewayState, GatewayError> {
+    let port = setup.bebop.d2c_port;
+    let socket = crate::bebop::bind_d2c(port)
+        .await
+        .map_err(|source| GatewayError::Link {
+            url: format!("udp:0.0.0.0:{port}"),
+            source,
+        })?;
+    info!(agent = setup.agent, address = %setup.bebop.address, local = ?socket.local_addr(), "gateway running");
+    let wiring = Wiring {
+        agent: setup.agent,
+        swarm_id: setup.swarm_id,
+        epoch_unix_s: setup.epoch_unix_s,
+        mocap: setup.mocap.clone(),
+    };
+    serve(
+        wiring,
+        session,
+        setpoint_opener,
+        shutdown,
+        move |rx, out_tx| tokio::spawn(drive_bebop(setup, socket, rx, out_tx)),
+    )
+    .await
+}
+
+/// What the Zenoh side needs of a setup, whatever the vehicle.
+struct Wiring {
+    agent: protocol::AgentId,
+    swarm_id: u32,
+    epoch_unix_s: Option<u64>,
+    mocap: MocapConfig,
+}
+
+/// The Zenoh subscriptions and publications around a vehicle loop started by `start`
+/// (given the loop's input and output channels), until `shutdown` and the landing.
+async fn serve(
+    setup: Wiring,
+    session: &zenoh::Session,
+    setpoint_opener: Option<seal::Opener>,
+    shutdown: impl Future<Output = ()>,
+    start: impl FnOnce(
+        mpsc::Receiver<Input>,
+        mpsc::Sender<Output>,
+    ) -> tokio::task::JoinHandle<GatewayState>,
+) -> Result<GatewayState, GatewayError> {
+    let keys = Keys::new(setup.swarm_id);
+    let agent = setup.agent;
     let zerr = |e: zenoh::Error| GatewayError::Zenoh(e.to_string());
     let (tx, rx) = mpsc::channel::<Input>(256);
     let (out_tx, mut out_rx) = mpsc::channel::<Output>(256);
@@ -314,6 +409,8 @@ pub async fn run_sealed(
                 .map_err(zerr)?,
         );
     }
+    let mut natnet = None;
+    let mut forward = None;
     let _mocap = match &setup.mocap.source {
         MocapSource::Zenoh { key } => {
             let t = tx.clone();
@@ -333,6 +430,27 @@ pub async fn run_sealed(
                     .map_err(zerr)?,
             )
         }
+        MocapSource::Natnet(config) => {
+            // The receiver task ends when its socket setup fails (an error for the
+            // whole gateway, below) or when the forwarding task drops its channel.
+            let (pose_tx, mut pose_rx) = mpsc::channel::<MocapPose>(64);
+            let clock = move || swarm_now(epoch, started, started.elapsed().as_secs_f64());
+            natnet = Some(tokio::spawn(natnet_source::run(
+                config.clone(),
+                clock,
+                pose_tx,
+                natnet_source::NatNetStatus::default(),
+            )));
+            let t = tx.clone();
+            forward = Some(tokio::spawn(async move {
+                while let Some(pose) = pose_rx.recv().await {
+                    if t.send(Input::Mocap(pose)).await.is_err() {
+                        break;
+                    }
+                }
+            }));
+            None
+        }
         MocapSource::None => None,
     };
     let pose_pub = session
@@ -343,9 +461,7 @@ pub async fn run_sealed(
         .declare_publisher(keys.gateway_state(agent))
         .await
         .map_err(zerr)?;
-    info!(agent, url = %url, local = ?link.local_addr(), "gateway running");
-
-    let driver = tokio::spawn(drive(setup, link, rx, out_tx));
+    let driver = start(rx, out_tx);
     tokio::pin!(shutdown);
     let mut stopping = false;
     loop {
@@ -359,6 +475,23 @@ pub async fn run_sealed(
                 }
                 None => break,
             },
+            r = async { natnet.as_mut().unwrap().await }, if natnet.is_some() => {
+                natnet = None;
+                match r {
+                    Ok(Err(e)) => {
+                        // No pose without the stream: the vehicle never leaves the
+                        // ground, or lands (the watchdog); stop with the reason.
+                        let _ = tx.send(Input::Shutdown).await;
+                        if let Some(f) = forward.take() {
+                            f.abort();
+                        }
+                        let _ = driver.await;
+                        return Err(GatewayError::Mocap(e));
+                    }
+                    Ok(Ok(())) => {}
+                    Err(e) => warn!(error = %e, "natnet receiver task"),
+                }
+            }
             () = &mut shutdown, if !stopping => {
                 stopping = true;
                 let _ = tx.send(Input::Shutdown).await;
@@ -371,6 +504,12 @@ pub async fn run_sealed(
                 });
             }
         }
+    }
+    if let Some(f) = forward {
+        f.abort();
+    }
+    if let Some(n) = natnet {
+        n.abort();
     }
     let state = driver
         .await

@@ -6,11 +6,14 @@
 //!
 //! Checked: the handshake and its order per stack, the setpoint rate, frame and type
 //! masks, the ENU to NED conversion both ways, the geofence, the watchdog's hold and
-//! landing after the agent goes silent, and a signed link.
+//! landing after the agent goes silent, a signed link, and a serial link (two
+//! pseudo-terminals joined as by a null-modem cable, pymavlink on pyserial at the other
+//! end) whose device appears only after the gateway started.
 //!
 //! The interpreter is `SWARM_ORACLE_PYTHON`, by default `<workspace>/.venv/bin/python`
 //! as created by `scripts/setup-test-venv.sh`.
 
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
@@ -83,6 +86,71 @@ fn setup(port: u16, stack: StackChoice, key: Option<[u8; 32]>) -> GatewaySetup {
     }
 }
 
+/// A pseudo-terminal in raw mode: its master, its slave kept open (a master reads EIO
+/// while no slave is open), and the slave's device path.
+struct Pty {
+    master: OwnedFd,
+    _slave: OwnedFd,
+    path: PathBuf,
+}
+
+fn pty() -> Pty {
+    let (mut master, mut slave) = (0, 0);
+    let mut name = [0 as libc::c_char; 128];
+    // SAFETY: openpty writes two descriptors and a NUL-terminated name of at most a
+    // few dozen bytes into the buffers given; termios and winsize may be null.
+    let rc = unsafe {
+        libc::openpty(
+            &mut master,
+            &mut slave,
+            name.as_mut_ptr(),
+            std::ptr::null(),
+            std::ptr::null(),
+        )
+    };
+    assert_eq!(rc, 0, "openpty: {}", std::io::Error::last_os_error());
+    // SAFETY: both descriptors were just opened and are owned by nobody else.
+    let (master, slave) = unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
+    // SAFETY: a zeroed termios is valid storage for tcgetattr to fill.
+    unsafe {
+        let mut t: libc::termios = std::mem::zeroed();
+        assert_eq!(libc::tcgetattr(slave.as_raw_fd(), &mut t), 0);
+        libc::cfmakeraw(&mut t);
+        assert_eq!(libc::tcsetattr(slave.as_raw_fd(), libc::TCSANOW, &t), 0);
+    }
+    // SAFETY: openpty NUL-terminated the name.
+    let path = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) };
+    Pty {
+        master,
+        _slave: slave,
+        path: PathBuf::from(path.to_str().expect("a UTF-8 device name")),
+    }
+}
+
+/// Copies what one master reads to the other until either side fails.
+fn bridge(from: &OwnedFd, to: &OwnedFd) {
+    use std::io::{Read, Write};
+    let mut from = std::fs::File::from(from.try_clone().expect("dup"));
+    let mut to = std::fs::File::from(to.try_clone().expect("dup"));
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 1024];
+        while let Ok(n) = from.read(&mut buf) {
+            if n == 0 || to.write_all(&buf[..n]).is_err() {
+                break;
+            }
+        }
+    });
+}
+
+/// How the gateway reaches the vehicle.
+enum Transport {
+    Udp,
+    /// A serial port whose device appears this long after the gateway starts.
+    Serial {
+        plugged_after: Duration,
+    },
+}
+
 struct Flight {
     /// Every message the vehicle received, and its summary.
     log: Vec<Value>,
@@ -103,26 +171,76 @@ async fn fly(
     track_for: f64,
     timeout: f64,
 ) -> Flight {
+    fly_over(
+        Transport::Udp,
+        vehicle_stack,
+        choice,
+        keys,
+        track_for,
+        timeout,
+    )
+    .await
+}
+
+async fn fly_over(
+    transport: Transport,
+    vehicle_stack: &str,
+    choice: StackChoice,
+    keys: (Option<[u8; 32]>, Option<[u8; 32]>),
+    track_for: f64,
+    timeout: f64,
+) -> Flight {
     let (gateway_key, vehicle_key) = keys;
-    let link = Link::open(&LinkUrl::UdpIn("127.0.0.1:0".into()))
-        .await
-        .unwrap();
-    let port = link.local_addr().unwrap().port();
     let dir = std::env::temp_dir().join(format!(
-        "gateway-test-{}-{vehicle_stack}-{port}",
-        std::process::id()
+        "gateway-test-{}-{vehicle_stack}-{}",
+        std::process::id(),
+        wall().to_bits()
     ));
     std::fs::create_dir_all(&dir).unwrap();
     let log_path = dir.join("vehicle.jsonl");
     let mut cmd = tokio::process::Command::new(python());
     cmd.arg(workspace_root().join("tests/oracles/mavlink_vehicle.py"))
-        .args([
-            "--stack",
-            vehicle_stack,
-            "--connect",
-            &format!("127.0.0.1:{port}"),
-        ])
-        .args(["--duration", &format!("{timeout}")])
+        .args(["--stack", vehicle_stack]);
+    // The vehicle's end of a serial link is there from the start; the gateway's
+    // device (a symbolic link to the other pseudo-terminal) comes later.
+    let vehicle_pty = matches!(transport, Transport::Serial { .. }).then(pty);
+    let gateway_device = dir.join("ttyAutopilot");
+    let (link, port) = match &transport {
+        Transport::Udp => {
+            let link = Link::open(&LinkUrl::UdpIn("127.0.0.1:0".into()))
+                .await
+                .unwrap();
+            let port = link.local_addr().unwrap().port();
+            cmd.args(["--connect", &format!("127.0.0.1:{port}")]);
+            (link, port)
+        }
+        Transport::Serial { .. } => {
+            let path = gateway_device.to_string_lossy().into_owned();
+            let link = Link::open(&LinkUrl::Serial { path, baud: 57600 })
+                .await
+                .unwrap();
+            cmd.arg("--device")
+                .arg(&vehicle_pty.as_ref().unwrap().path)
+                .args(["--baud", "57600"]);
+            (link, 0)
+        }
+    };
+    let plug = async {
+        if let Transport::Serial { plugged_after } = transport {
+            tokio::time::sleep(plugged_after).await;
+            let gateway_pty = pty();
+            let vehicle_pty = vehicle_pty.as_ref().unwrap();
+            bridge(&gateway_pty.master, &vehicle_pty.master);
+            bridge(&vehicle_pty.master, &gateway_pty.master);
+            std::os::unix::fs::symlink(&gateway_pty.path, &gateway_device).unwrap();
+            Some(gateway_pty)
+        } else {
+            std::future::pending().await
+        }
+    };
+    tokio::pin!(plug);
+    let mut plugged = None;
+    cmd.args(["--duration", &format!("{timeout}")])
         .arg("--log")
         .arg(&log_path)
         .stdin(Stdio::null())
@@ -146,6 +264,7 @@ async fn fly(
     let mut ticker = tokio::time::interval(Duration::from_millis(200));
     loop {
         tokio::select! {
+            pty = &mut plug, if plugged.is_none() => plugged = Some(pty),
             out = out_rx.recv() => match out {
                 Some(Output::State(s)) => {
                     if s.phase == "flying" && flying_at.is_none() {
@@ -196,6 +315,7 @@ async fn fly(
         None => Value::Null,
     };
     let _ = std::fs::remove_dir_all(&dir);
+    drop(plugged);
     Flight {
         log,
         summary,
@@ -280,7 +400,9 @@ fn check_common(f: &Flight, stack: &str) {
     let times: Vec<f64> = setpoints.iter().map(|s| t(s)).collect();
     let span = times.last().unwrap() - times[0];
     let rate = (times.len() - 1) as f64 / span;
-    assert!(rate > 10.0, "setpoint rate {rate} Hz");
+    // Above 15 Hz: a tick the loop skips now and then on a loaded machine is allowed,
+    // a stream at part of the rate (12 Hz, when jittery ticks were skipped) is not.
+    assert!(rate > 15.0, "setpoint rate {rate} Hz");
     let max_gap = times.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
     assert!(max_gap < 0.5, "a gap of {max_gap} s in the setpoint stream");
     // The watchdog: the agent's last setpoint, then a hold within 0.5 s, a landing
@@ -385,6 +507,25 @@ async fn px4_prestreams_switches_to_offboard_arms_and_the_watchdog_lands_it() {
         "the stream paused: {}",
         f.summary
     );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_px4_on_a_serial_port_that_appears_late_flies_as_on_udp() {
+    let transport = Transport::Serial {
+        plugged_after: Duration::from_millis(1500),
+    };
+    let f = fly_over(transport, "px4", StackChoice::Auto, (None, None), 2.5, 25.0).await;
+    check_common(&f, "px4");
+    // Before the device appeared the link was down and nothing came in; then the gateway
+    // opened it once (no re-open: nothing failed) and flew the same handshake.
+    let first = f.states.first().expect("a state report");
+    assert!(!first.link_up && first.counters.frames_in == 0, "{first:?}");
+    let last = f.states.last().unwrap();
+    assert!(last.counters.frames_in > 100, "{:?}", last.counters);
+    assert_eq!(last.counters.reconnects, 0);
+    let mode = commands(&f.log, DO_SET_MODE);
+    assert_eq!(mode.len(), 1);
+    assert_eq!(f.summary["offboard_lost"], 0, "{}", f.summary);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -1,6 +1,8 @@
 //! The byte link to the autopilot: UDP (listening, the vehicle's address learnt from
-//! its datagrams, or sending to a known address) or TCP (re-connected when it drops).
-//! Serial ports go through a MAVLink router (mavlink-router, MAVProxy) onto UDP.
+//! its datagrams, or sending to a known address), TCP (re-connected when it drops) or a
+//! serial port (tokio-serial: raw 8N1 at the given baud rate, re-opened when the device
+//! goes away, as a USB autopilot does when it reboots, and waited for when it is not
+//! there yet).
 //!
 //! `recv` is cancel-safe, so the gateway's loop can `select!` on it beside its ticker;
 //! re-connecting happens in [`Link::maintain`], called on the ticker.
@@ -11,6 +13,7 @@ use std::time::Duration;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpStream, UdpSocket};
+use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
 use crate::config::LinkUrl;
 
@@ -27,6 +30,14 @@ pub enum Link {
         stream: Option<TcpStream>,
         next_attempt: tokio::time::Instant,
         reconnects: u64,
+    },
+    Serial {
+        path: String,
+        baud: u32,
+        port: Option<SerialStream>,
+        next_attempt: tokio::time::Instant,
+        /// Times the device was opened (the first time included).
+        opens: u64,
     },
 }
 
@@ -56,12 +67,21 @@ impl Link {
                 next_attempt: tokio::time::Instant::now(),
                 reconnects: 0,
             },
+            // Opened by `maintain`: a device that appears later (USB enumeration) is
+            // waited for, not an error.
+            LinkUrl::Serial { path, baud } => Link::Serial {
+                path: path.clone(),
+                baud: *baud,
+                port: None,
+                next_attempt: tokio::time::Instant::now(),
+                opens: 0,
+            },
         })
     }
 
     pub fn framing(&self) -> Framing {
         match self {
-            Link::Tcp { .. } => Framing::Stream,
+            Link::Tcp { .. } | Link::Serial { .. } => Framing::Stream,
             _ => Framing::Datagram,
         }
     }
@@ -70,19 +90,21 @@ impl Link {
     pub fn local_addr(&self) -> Option<SocketAddr> {
         match self {
             Link::UdpIn { socket, .. } | Link::UdpOut { socket } => socket.local_addr().ok(),
-            Link::Tcp { .. } => None,
+            Link::Tcp { .. } | Link::Serial { .. } => None,
         }
     }
 
     pub fn reconnects(&self) -> u64 {
         match self {
             Link::Tcp { reconnects, .. } => *reconnects,
+            Link::Serial { opens, .. } => opens.saturating_sub(1),
             _ => 0,
         }
     }
 
-    /// Bytes from the vehicle. Waits while a TCP link is down; I/O errors of UDP (an
-    /// ICMP "port unreachable" while the vehicle restarts) are returned and harmless.
+    /// Bytes from the vehicle. Waits while a TCP or serial link is down; I/O errors of
+    /// UDP (an ICMP "port unreachable" while the vehicle restarts) are returned and
+    /// harmless.
     pub async fn recv(&mut self, buf: &mut [u8]) -> io::Result<usize> {
         match self {
             Link::UdpIn { socket, peer } => {
@@ -103,6 +125,22 @@ impl Link {
                     Ok(n) => Ok(n),
                     Err(e) => {
                         *stream = None;
+                        Err(e)
+                    }
+                },
+                None => std::future::pending().await,
+            },
+            Link::Serial { port, .. } => match port {
+                Some(p) => match p.read(buf).await {
+                    // End of file: the device went away (a pseudo-terminal's other end
+                    // closed; a USB device gives an error instead).
+                    Ok(0) => {
+                        *port = None;
+                        Err(io::ErrorKind::UnexpectedEof.into())
+                    }
+                    Ok(n) => Ok(n),
+                    Err(e) => {
+                        *port = None;
                         Err(e)
                     }
                 },
@@ -129,11 +167,54 @@ impl Link {
                 }
                 None => Ok(()),
             },
+            Link::Serial { port, .. } => match port {
+                Some(p) => {
+                    let r = p.write_all(bytes).await;
+                    if r.is_err() {
+                        *port = None;
+                    }
+                    r
+                }
+                None => Ok(()),
+            },
         }
     }
 
-    /// Re-connects a TCP link that is down, at most once a second.
+    /// Whether a stream link has its connection (UDP: always).
+    pub fn connected(&self) -> bool {
+        match self {
+            Link::Tcp { stream, .. } => stream.is_some(),
+            Link::Serial { port, .. } => port.is_some(),
+            _ => true,
+        }
+    }
+
+    /// Re-connects a TCP link or re-opens a serial port that is down, at most once a
+    /// second.
     pub async fn maintain(&mut self) {
+        if let Link::Serial {
+            path,
+            baud,
+            port: port @ None,
+            next_attempt,
+            opens,
+        } = self
+        {
+            let now = tokio::time::Instant::now();
+            if now < *next_attempt {
+                return;
+            }
+            *next_attempt = now + Duration::from_secs(1);
+            match tokio_serial::new(&*path, *baud).open_native_async() {
+                Ok(p) => {
+                    tracing::info!(%path, baud = *baud, "vehicle serial port open");
+                    *port = Some(p);
+                    *opens += 1;
+                }
+                Err(e) => tracing::debug!(%path, error = %e, "vehicle serial port: not open"),
+            }
+            return;
+        }
         if let Link::Tcp {
             addr,
             stream: stream @ None,

@@ -492,7 +492,9 @@ impl VehicleSession {
             _ => {}
         }
         let period = 1.0 / self.config.setpoint_rate;
-        let stream_due = self.last_stream.is_none_or(|t| now - t >= period * 0.999);
+        // The caller steps at the setpoint rate, and its ticks jitter: a tick a little
+        // early is still the next one (a tolerance of a hair skipped every other tick).
+        let stream_due = self.last_stream.is_none_or(|t| now - t >= period * 0.5);
         match self.phase.clone() {
             Phase::WaitingForAgent => {
                 if let (Some(p), true) = (self.state.position, agent_alive) {
