@@ -31,10 +31,13 @@
 //! the 99th percentile stays below one motion step. Malformed setpoints (and setpoints
 //! for unknown drones) are counted and dropped.
 
+pub mod autopilot;
 pub mod cpu;
 
 use std::collections::BTreeMap;
 use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::Arc;
 use std::time::Duration;
 
 use geom::{MinNormWorkspace, Vec3};
@@ -51,7 +54,12 @@ use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::sample::Sample as ZenohSample;
 
+use crate::autopilot::{AutopilotCounters, SimulatedPx4};
 use crate::cpu::CpuTimes;
+use mavlink::dialects::ardupilotmega::MavMessage;
+use swarm_gateway::autopilot::codec::Codec;
+use tokio::net::UdpSocket;
+use tokio::sync::mpsc;
 
 /// A setpoint older than this (simulated seconds) no longer drives its drone.
 pub const SETPOINT_HOLD: f64 = 0.5;
@@ -80,6 +88,16 @@ pub struct WorldConfig {
     /// exactly those of the embedded simulator, which uses the true positions of every
     /// step.
     pub pose_rate: Option<f64>,
+    /// The swarm's epoch (whole Unix seconds): the world's time 0 is that second of the
+    /// system clock, so that its time is the swarm time of agents and gateways on
+    /// `--clock system`. The world waits for an epoch to come; after it, it starts at
+    /// the swarm time of its start. None: time starts at 0 when the world does.
+    pub epoch_unix_s: Option<u64>,
+    /// Flies every drone through a simulated PX4 ([`autopilot`]) that talks MAVLink 2 over
+    /// UDP to `host:port + id` (PX4 SITL's convention), where that drone's gateway
+    /// listens: the world then takes no setpoints and publishes no pose for the drone
+    /// (its gateway does), and still publishes what it senses.
+    pub mavlink_to: Option<SocketAddr>,
 }
 
 #[derive(Debug, Error)]
@@ -98,6 +116,13 @@ pub enum WorldError {
     Duration(f64),
     #[error("declaring {key}: {reason}")]
     Declare { key: String, reason: String },
+    #[error("vehicle link of drone {agent} to {addr}: {source}")]
+    VehicleLink {
+        agent: AgentId,
+        addr: SocketAddr,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// One drone at one sample time.
@@ -137,6 +162,9 @@ pub struct Record {
     pub lateness: Lateness,
     /// CPU time of this process when the clock started (none before [`WorldPeer::run`]).
     pub cpu_at_clock_start: Option<CpuTimes>,
+    /// What each simulated autopilot counted (`--mavlink-to` only).
+    #[serde(default)]
+    pub autopilots: BTreeMap<AgentId, AutopilotCounters>,
     /// CPU time of this process when the record was made.
     pub cpu: Option<CpuTimes>,
     /// Peak resident memory of this process when the record was made (KiB).
@@ -189,6 +217,17 @@ struct Drone {
     /// The time the latest setpoint was planned at (its own stamp).
     planned_at: f64,
     commanded: bool,
+    /// The simulated autopilot that flies it, with `--mavlink-to`.
+    vehicle: Option<Vehicle>,
+}
+
+/// A drone's simulated PX4 and its end of the MAVLink link.
+struct Vehicle {
+    autopilot: SimulatedPx4,
+    /// Encodes what the autopilot sends (the receiving task decodes).
+    encoder: Codec,
+    socket: Arc<UdpSocket>,
+    gateway: SocketAddr,
 }
 
 /// The world of one variant of a scenario, stepped by [`WorldPeer::run`].
@@ -273,6 +312,7 @@ impl WorldPeer {
                 setpoint: None,
                 planned_at: f64::NEG_INFINITY,
                 commanded: false,
+                vehicle: None,
             });
         }
         let index_of = drones.iter().enumerate().map(|(i, d)| (d.id, i)).collect();
@@ -340,6 +380,10 @@ impl WorldPeer {
             }
         };
         let index = agent.and_then(|a| self.index_of.get(&a));
+        if index.is_some_and(|&i| self.drones[i].vehicle.is_some()) {
+            // Its gateway flies it, through the simulated autopilot.
+            return;
+        }
         let decoded = messages::decode::<Setpoint>(bytes)
             .and_then(|s| s.check().map(|()| s).map_err(Into::into));
         match (index, decoded) {
@@ -368,6 +412,13 @@ impl WorldPeer {
     pub fn step(&mut self) {
         let t = self.time();
         for d in &mut self.drones {
+            if let Some(vehicle) = d.vehicle.as_mut() {
+                let command = vehicle.autopilot.command(t, &d.body.state());
+                d.commanded = vehicle.autopilot.armed();
+                d.body.step(&command, self.dt);
+                vehicle.flush();
+                continue;
+            }
             let command = match d.setpoint {
                 Some((v, at)) if t - at <= SETPOINT_HOLD => Some(v),
                 _ => None,
@@ -463,6 +514,11 @@ impl WorldPeer {
             setpoint_waits_expired: self.setpoint_waits_expired,
             lateness: Lateness::of(&self.lateness_ms, self.period().as_secs_f64() * 1e3),
             cpu_at_clock_start: self.cpu_at_clock_start,
+            autopilots: self
+                .drones
+                .iter()
+                .filter_map(|d| d.vehicle.as_ref().map(|v| (d.id, v.autopilot.counters)))
+                .collect(),
             cpu: cpu::own(),
             peak_rss_kib: cpu::own_peak_rss_kib(),
             samples: self.samples.clone(),
@@ -506,14 +562,21 @@ impl WorldPeer {
                     .map_err(declare_err(keys.sensed(d.id)))?,
             );
         }
+        let (vehicle_tx, mut vehicle_rx) = mpsc::channel::<(usize, MavMessage)>(1024);
+        if let Some(to) = self.config.mavlink_to {
+            self.open_vehicles(to, &vehicle_tx).await?;
+        }
+        drop(vehicle_tx);
+        let start = self.wait_for_epoch().await;
         info!(
             scenario = %self.scenario.name,
             variant = self.config.variant,
             drones = self.drones.len(),
             time_scale = self.config.time_scale,
+            mavlink = self.config.mavlink_to.is_some(),
             "world running"
         );
-        let mut ticks = tokio::time::interval(self.period());
+        let mut ticks = tokio::time::interval_at(start, self.period());
         ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
         self.lateness_ms.reserve(self.steps as usize + 1);
         self.cpu_at_clock_start = cpu::own();
@@ -527,6 +590,14 @@ impl WorldPeer {
                 }
                 Ok(sample) = setpoints.recv_async() => {
                     self.on_setpoint(sample.key_expr().as_str(), &sample.payload().to_bytes());
+                }
+                Some((i, message)) = vehicle_rx.recv() => {
+                    let t = self.time();
+                    let d = &mut self.drones[i];
+                    if let Some(vehicle) = d.vehicle.as_mut() {
+                        vehicle.autopilot.handle(t, &message, &d.body.state());
+                        vehicle.flush();
+                    }
                 }
                 due = ticks.tick() => {
                     let late = tokio::time::Instant::now().saturating_duration_since(due);
@@ -544,6 +615,93 @@ impl WorldPeer {
             }
         }
         Ok(self.record())
+    }
+
+    /// Opens every drone's vehicle link (module doc of [`autopilot`]) and starts the task
+    /// that decodes what its gateway sends.
+    async fn open_vehicles(
+        &mut self,
+        to: SocketAddr,
+        decoded: &mpsc::Sender<(usize, MavMessage)>,
+    ) -> Result<(), WorldError> {
+        for (i, d) in self.drones.iter_mut().enumerate() {
+            let gateway = SocketAddr::new(to.ip(), to.port().wrapping_add(d.id as u16));
+            let link_err = |source| WorldError::VehicleLink {
+                agent: d.id,
+                addr: gateway,
+                source,
+            };
+            let bind: SocketAddr = if to.is_ipv4() {
+                (std::net::Ipv4Addr::UNSPECIFIED, 0).into()
+            } else {
+                (std::net::Ipv6Addr::UNSPECIFIED, 0).into()
+            };
+            let socket = Arc::new(UdpSocket::bind(bind).await.map_err(link_err)?);
+            // PX4 SITL's system ids start at 1.
+            let system_id = u8::try_from(d.id + 1).unwrap_or(u8::MAX);
+            let autopilot = SimulatedPx4::new(system_id, d.body.state().position.z);
+            let header = autopilot.header(0);
+            d.vehicle = Some(Vehicle {
+                autopilot,
+                encoder: Codec::new(header.system_id as u8, header.component_id, None),
+                socket: socket.clone(),
+                gateway,
+            });
+            let decoded = decoded.clone();
+            let agent = d.id;
+            tokio::spawn(async move {
+                let mut codec = Codec::new(0, 0, None);
+                let mut buf = vec![0u8; 2048];
+                loop {
+                    let n = match socket.recv_from(&mut buf).await {
+                        Ok((n, _)) => n,
+                        Err(e) => {
+                            // ICMP "port unreachable" while the gateway is not up yet.
+                            debug!(agent, error = %e, "vehicle link");
+                            tokio::time::sleep(Duration::from_millis(50)).await;
+                            continue;
+                        }
+                    };
+                    codec.push(&buf[..n]);
+                    while let Some(frame) = codec.next_frame() {
+                        if let Ok((_, message)) = frame
+                            && decoded.send((i, message)).await.is_err()
+                        {
+                            return;
+                        }
+                    }
+                    codec.discard_partial();
+                }
+            });
+            info!(agent = d.id, %gateway, system_id, "simulated PX4 up");
+        }
+        Ok(())
+    }
+
+    /// The instant the first step is due: now, or on the swarm's epoch (see
+    /// [`WorldConfig::epoch_unix_s`]): the world waits for an epoch to come, and after
+    /// it starts at the next motion step of the swarm time, so its time is the swarm's.
+    async fn wait_for_epoch(&mut self) -> tokio::time::Instant {
+        let now = tokio::time::Instant::now();
+        let Some(epoch) = self.config.epoch_unix_s else {
+            return now;
+        };
+        let since_epoch = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs_f64())
+            .unwrap_or(0.0)
+            - epoch as f64;
+        if since_epoch <= 0.0 {
+            let start = now + Duration::from_secs_f64(-since_epoch);
+            tokio::time::sleep_until(start).await;
+            return start;
+        }
+        let first = (since_epoch / self.dt).ceil() as u64;
+        self.step = first;
+        self.steps += first;
+        let start = now + Duration::from_secs_f64((first as f64 * self.dt - since_epoch).max(0.0));
+        tokio::time::sleep_until(start).await;
+        start
     }
 
     /// At a planner instant: receives setpoints until every driven drone has the one its
@@ -597,6 +755,10 @@ impl WorldPeer {
                     warn!(agent = d.id, error = %e, "publishing sensed obstacles");
                 }
             }
+            if d.vehicle.is_some() {
+                // Its gateway publishes its pose, from the autopilot.
+                continue;
+            }
             let measured = d.sensor.as_mut().and_then(|m| m.measure(t)).unwrap_or(s);
             let pose = Pose {
                 time: t,
@@ -605,6 +767,21 @@ impl WorldPeer {
             };
             if let Err(e) = poses[i].put(messages::encode(&pose)).await {
                 warn!(agent = d.id, error = %e, "publishing a pose");
+            }
+        }
+    }
+}
+
+impl Vehicle {
+    /// Sends what the autopilot has queued (without waiting: a full socket buffer drops
+    /// the datagram, as a radio would).
+    fn flush(&mut self) {
+        while let Some(message) = self.autopilot.poll_transmit() {
+            let bytes = self.encoder.encode(&message);
+            if let Err(e) = self.socket.try_send_to(bytes, self.gateway)
+                && e.kind() != std::io::ErrorKind::ConnectionRefused
+            {
+                debug!(gateway = %self.gateway, error = %e, "vehicle link send");
             }
         }
     }
@@ -664,6 +841,7 @@ mod tests {
             setpoint_waits_expired: 0,
             lateness: Lateness::of(&[0.5, 12.0], 10.0),
             cpu_at_clock_start: None,
+            autopilots: BTreeMap::new(),
             cpu: Some(CpuTimes {
                 user_s: 0.5,
                 system_s: 0.25,
@@ -706,6 +884,8 @@ mod tests {
             duration: None,
             swarm_id: None,
             pose_rate: None,
+            epoch_unix_s: None,
+            mavlink_to: None,
         };
         let mut world = WorldPeer::new(scenario, config)
             .unwrap()

@@ -55,6 +55,16 @@ struct Cli {
     /// Swarm id of the keys instead of the scenario's.
     #[arg(long)]
     swarm_id: Option<u32>,
+    /// The swarm's epoch (whole Unix seconds): the world's time 0 is that second, so its
+    /// time is the swarm time of agents on `--clock system` and of gateways: it waits
+    /// for an epoch to come, and after it starts at the swarm time of its start.
+    #[arg(long)]
+    epoch: Option<u64>,
+    /// Flies every drone through a simulated PX4 talking MAVLink 2 over UDP to
+    /// HOST:PORT+id, where the drone's `swarm-gateway` listens (`udpin:`), as PX4 SITL
+    /// instances do: the gateways publish the poses and fly the setpoints.
+    #[arg(long, value_name = "HOST:PORT")]
+    mavlink_to: Option<std::net::SocketAddr>,
     /// Holds the clock at 0 until this many agents hold their liveliness token
     /// `alive/<id>`, so that a swarm started as separate processes starts together.
     #[arg(long)]
@@ -87,6 +97,8 @@ async fn main() -> anyhow::Result<()> {
             duration: cli.duration,
             pose_rate: cli.pose_rate,
             swarm_id: cli.swarm_id,
+            epoch_unix_s: cli.epoch,
+            mavlink_to: cli.mavlink_to,
         },
     )?;
     if let Some(dir) = &cli.credentials {

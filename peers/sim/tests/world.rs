@@ -67,6 +67,8 @@ async fn publishes_clock_poses_and_sensed_and_flies_by_setpoints() {
             duration: Some(60.0),
             swarm_id: Some(swarm),
             pose_rate: None,
+            epoch_unix_s: None,
+            mavlink_to: None,
         },
     )
     .expect("world");
