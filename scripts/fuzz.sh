@@ -24,7 +24,7 @@ fi
 # The longest input per target: beyond the largest seed, small enough to stay fast.
 max_len() {
     case "$1" in
-        wire_envelope | agent_message | scenario_file) echo 16384 ;;
+        wire_envelope | agent_message | scenario_file | natnet_datagram) echo 16384 ;;
         agent_file | gateway_file | gateway_mavlink) echo 8192 ;;
         *) echo 4096 ;;
     esac

@@ -7,6 +7,7 @@ use std::path::Path;
 use protocol::Agent;
 use scenario::{AgentFile, Scenario, variant_setup};
 use swarm_gateway::autopilot::vehicle::VehicleSession;
+use swarm_gateway::bebop::session::BebopSession;
 use swarm_gateway::config::{GatewayFile, VehicleConfig, parse_signing_key};
 use swarm_gateway::safety::{Fence, Supervisor};
 
@@ -92,12 +93,25 @@ pub fn gateway_file(data: &[u8]) {
         },
     };
     let mut supervisor = Supervisor::new(file.safety, fence);
-    let VehicleConfig::Mavlink(mavlink) = file.vehicle;
-    let mut session = VehicleSession::new(mavlink);
-    for k in 0..3 {
-        let now = f64::from(k) * 0.05;
-        let command = supervisor.command(now);
-        session.step(now, command, supervisor.agent_alive(now));
+    match file.vehicle {
+        VehicleConfig::Mavlink(mavlink) => {
+            let mut session = VehicleSession::new(mavlink);
+            for k in 0..3 {
+                let now = f64::from(k) * 0.05;
+                let command = supervisor.command(now);
+                session.step(now, command, supervisor.agent_alive(now));
+            }
+            while session.poll_transmit().is_some() {}
+        }
+        VehicleConfig::Bebop(bebop) => {
+            let mut session = BebopSession::new(bebop);
+            session.on_connected(0.0, 1_797_465_600);
+            for k in 0..3 {
+                let now = f64::from(k) * 0.05;
+                let command = supervisor.command(now);
+                session.step(now, command, None, supervisor.agent_alive(now));
+            }
+            while session.poll_transmit().is_some() {}
+        }
     }
-    while session.poll_transmit().is_some() {}
 }

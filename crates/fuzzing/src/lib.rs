@@ -1,6 +1,6 @@
 //! One plain function per decoder of bytes that come from outside the process: the radio
 //! wire envelope, the sealed frame around it, the world and command messages, the gateway's own messages, the
-//! scenario, agent and gateway files, and the gateway's MAVLink link. Each takes any byte
+//! scenario, agent and gateway files, the gateway's MAVLink link, its Bebop's ARSDK3 datagrams and NatNet motion capture. Each takes any byte
 //! string and must return normally: a decoder's error is an answer, a panic, an abort, an
 //! endless loop or an unbounded allocation is a bug.
 //!
@@ -14,16 +14,20 @@
 //! It deliberately tests nothing else: the decoders' behaviour on valid input is tested
 //! beside them.
 
+mod bebop;
 mod files;
 mod gateway;
 mod messages;
+mod mocap;
 mod sealed;
 pub mod seeds;
 mod wire;
 
+pub use bebop::bebop_datagram;
 pub use files::{agent_file, gateway_file, scenario_file};
 pub use gateway::{gateway_inputs, gateway_mavlink};
 pub use messages::{world_message_decodes, world_messages};
+pub use mocap::natnet_datagram;
 pub use sealed::sealed_frame;
 pub use wire::{agent_message, wire_envelope};
 
@@ -41,5 +45,7 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("gateway_file", gateway_file),
     ("gateway_inputs", gateway_inputs),
     ("gateway_mavlink", gateway_mavlink),
+    ("natnet_datagram", natnet_datagram),
+    ("bebop_datagram", bebop_datagram),
     ("sealed_frame", sealed_frame),
 ];

@@ -88,6 +88,7 @@ pub fn all() -> Vec<Seed> {
     out.extend(files("gateway_file", "configs/deploy"));
     out.extend(gateway_inputs());
     out.extend(mavlink_streams());
+    out.extend(bebop_streams());
     out
 }
 
@@ -588,6 +589,82 @@ fn mavlink_streams() -> Vec<Seed> {
             stream(0xfc, &ardupilot),
         ),
     ]
+}
+
+/// A Bebop's datagrams over a flight, behind `bebop_datagram`'s length prefixes: pings,
+/// its states (acknowledged and not), the acknowledgement of our first take-off, and
+/// two frames in one datagram.
+fn bebop_streams() -> Vec<Seed> {
+    use arsdk::{DataType, FlyingState, Frame, State};
+    let frame = |data_type, buffer, sequence, payload: &[u8]| {
+        Frame {
+            data_type,
+            buffer,
+            sequence,
+            payload,
+        }
+        .to_bytes()
+    };
+    let state = |sequence, s: State| {
+        frame(
+            DataType::DataWithAck,
+            arsdk::network::D2C_ACK,
+            sequence,
+            &s.encode(),
+        )
+    };
+    let report = |sequence, s: State| {
+        frame(
+            DataType::Data,
+            arsdk::network::D2C_NON_ACK,
+            sequence,
+            &s.encode(),
+        )
+    };
+    let ping = frame(
+        DataType::Data,
+        arsdk::network::PING,
+        1,
+        &[0x10, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0],
+    );
+    let mut two = report(
+        2,
+        State::SpeedChanged {
+            north: 0.5,
+            east: 0.0,
+            down: -0.1,
+        },
+    );
+    two.extend(report(
+        3,
+        State::AttitudeChanged {
+            roll: 0.01,
+            pitch: -0.05,
+            yaw: 1.5,
+        },
+    ));
+    let datagrams = [
+        ping,
+        state(1, State::AllStatesChanged),
+        report(1, State::BatteryStateChanged(87)),
+        // The acknowledgement of our acknowledged buffer's first frame (the take-off).
+        frame(DataType::Ack, 128 + 11, 0, &[0]),
+        state(2, State::FlyingStateChanged(FlyingState::TakingOff)),
+        state(3, State::FlyingStateChanged(FlyingState::Hovering)),
+        two,
+        // The same acknowledged state again: a retransmission, acked and not applied.
+        state(3, State::FlyingStateChanged(FlyingState::Hovering)),
+        state(4, State::FlyingStateChanged(FlyingState::Flying)),
+        state(5, State::AltitudeChanged(1.2)),
+        state(6, State::FlyingStateChanged(FlyingState::Landing)),
+        state(7, State::FlyingStateChanged(FlyingState::Landed)),
+    ];
+    let mut flight = Vec::new();
+    for d in &datagrams {
+        flight.extend_from_slice(&(d.len() as u16).to_le_bytes());
+        flight.extend_from_slice(d);
+    }
+    vec![seed("bebop_datagram", "flight", flight)]
 }
 
 /// Writes every seed into `fuzz/corpus/<target>/seed-<name>`, replacing the old seeds.
