@@ -75,6 +75,36 @@ fn decode_setpoint(bytes: &[u8]) -> Input {
     }
 }
 
+/// The pose of a motion-capture sample, its velocity the difference from the previous
+/// pose (a motion-capture system streams positions only); the previous velocity when the
+/// samples are too close or too far apart in time to differentiate.
+pub(crate) fn pose_of_mocap(previous: Option<&Pose>, m: &MocapPose) -> Pose {
+    let velocity = previous
+        .map(|p| {
+            let dt = m.time - p.time;
+            if dt > 1e-3 && dt < 0.5 {
+                (m.position - p.position) / dt
+            } else {
+                p.velocity
+            }
+        })
+        .unwrap_or_else(geom::Vec3::zeros);
+    Pose {
+        time: m.time,
+        position: m.position,
+        velocity,
+    }
+}
+
+/// An operator's emergency command into the safety core, logged when it changes the mode.
+pub(crate) fn on_emergency(supervisor: &mut Supervisor, e: Emergency) {
+    let before = supervisor.mode();
+    supervisor.on_emergency(e);
+    if supervisor.mode() != before {
+        warn!(?e, "emergency");
+    }
+}
+
 /// The swarm's time of a local instant: seconds since the epoch when there is one, the
 /// gateway's own seconds otherwise.
 pub(crate) fn swarm_now(epoch: Option<u64>, start: Instant, local: f64) -> f64 {
@@ -143,21 +173,11 @@ pub async fn drive(
             },
             input = inputs.recv(), if inputs_open => match input {
                 Some(Input::Setpoint(s)) => supervisor.on_setpoint(local(start), s),
-                Some(Input::Emergency(e)) => {
-                    let before = supervisor.mode();
-                    supervisor.on_emergency(e);
-                    if supervisor.mode() != before {
-                        warn!(?e, "emergency");
-                    }
-                }
+                Some(Input::Emergency(e)) => on_emergency(&mut supervisor, e),
                 Some(Input::Mocap(m)) => {
                     let now = local(start);
                     if m.is_finite() {
-                        let velocity = supervisor.pose().map(|p| {
-                            let dt = m.time - p.time;
-                            if dt > 1e-3 && dt < 0.5 { (m.position - p.position) / dt } else { p.velocity }
-                        }).unwrap_or_else(geom::Vec3::zeros);
-                        let pose = Pose { time: m.time, position: m.position, velocity };
+                        let pose = pose_of_mocap(supervisor.pose(), &m);
                         supervisor.on_pose(pose);
                         let _ = outputs.try_send(Output::Pose(pose));
                         match setup.mocap.forward {

@@ -15,9 +15,11 @@
 //! The interpreter is `SWARM_ORACLE_PYTHON`, by default `<workspace>/.venv/bin/python`
 //! as created by `scripts/setup-test-venv.sh`.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{python, wall, workspace_root};
 use std::process::Stdio;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use geom::Vec3;
 use serde_json::Value;
@@ -29,30 +31,6 @@ use swarm_gateway::safety::{Emergency, Fence, SafetyMode};
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::sync::mpsc;
 use transport::messages::Setpoint;
-
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn python() -> PathBuf {
-    let python = std::env::var_os("SWARM_ORACLE_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
-    assert!(
-        python.exists(),
-        "oracle interpreter {} not found: run scripts/setup-test-venv.sh (or set \
-         SWARM_ORACLE_PYTHON to a Python with tests/oracles/requirements.txt installed)",
-        python.display()
-    );
-    python
-}
-
-fn wall() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64()
-}
 
 /// The agent's velocity while tracking: east and up. The drone faces north (ENU yaw
 /// 90 degrees, the configured heading too), so east is to its right: roll right, no

@@ -13,10 +13,13 @@
 //! The interpreter is `SWARM_ORACLE_PYTHON`, by default `<workspace>/.venv/bin/python`
 //! as created by `scripts/setup-test-venv.sh`.
 
+mod common;
+
+use common::{python, wall, workspace_root};
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Stdio;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use geom::Vec3;
 use serde_json::Value;
@@ -29,30 +32,6 @@ use swarm_gateway::run::{Input, Output, drive};
 use swarm_gateway::safety::Fence;
 use tokio::sync::mpsc;
 use transport::messages::{Pose, Setpoint};
-
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn python() -> PathBuf {
-    let python = std::env::var_os("SWARM_ORACLE_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
-    assert!(
-        python.exists(),
-        "oracle interpreter {} not found: run scripts/setup-test-venv.sh (or set \
-         SWARM_ORACLE_PYTHON to a Python with tests/oracles/requirements.txt installed)",
-        python.display()
-    );
-    python
-}
-
-fn wall() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64()
-}
 
 /// The fence: the vehicle starts at ENU (2, 1, 0) and is sent east, into the wall at 3 m.
 fn fence() -> Fence {

@@ -16,10 +16,12 @@
 //! The interpreter is `SWARM_ORACLE_PYTHON`, by default `<workspace>/.venv/bin/python`
 //! as created by `scripts/setup-test-venv.sh`.
 
+mod common;
+
+use common::{python, wall, workspace_root};
 use std::net::Ipv4Addr;
-use std::path::{Path, PathBuf};
 use std::process::Stdio;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use geom::Vec3;
 use natnet::{Message, Version};
@@ -34,30 +36,6 @@ use tokio::sync::mpsc;
 
 /// The body the receiver is configured for; the stand-in also streams 2 and 3.
 const OUR_BODY: i32 = 1;
-
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn python() -> PathBuf {
-    let python = std::env::var_os("SWARM_ORACLE_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
-    assert!(
-        python.exists(),
-        "oracle interpreter {} not found: run scripts/setup-test-venv.sh (or set \
-         SWARM_ORACLE_PYTHON to a Python with tests/oracles/requirements.txt installed)",
-        python.display()
-    );
-    python
-}
-
-fn wall() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64()
-}
 
 struct Session {
     log: Vec<Value>,

@@ -7,19 +7,17 @@ use std::time::{Duration, Instant};
 
 use arsdk::discovery::{self, ConnectionRequest, MAX_RESPONSE_LEN};
 use arsdk::{FlyingState, discovery::DiscoveryError};
-use geom::Vec3;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpStream, UdpSocket};
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 use tracing::{info, warn};
-use transport::messages::Pose;
 
 use super::control::{Measured, yaw_of};
 use super::session::{BebopSession, Phase};
 use crate::config::BebopSetup;
 use crate::messages::{GatewayState, LinkCounters};
-use crate::run::{Input, Output, SHUTDOWN_LAND_TIMEOUT_S, swarm_now};
+use crate::run::{Input, Output, SHUTDOWN_LAND_TIMEOUT_S, on_emergency, pose_of_mocap, swarm_now};
 use crate::safety::{Emergency, Supervisor};
 
 /// State reports per second.
@@ -152,23 +150,13 @@ pub async fn drive_bebop(
             },
             input = inputs.recv(), if inputs_open => match input {
                 Some(Input::Setpoint(s)) => supervisor.on_setpoint(local(start), s),
-                Some(Input::Emergency(e)) => {
-                    let before = supervisor.mode();
-                    supervisor.on_emergency(e);
-                    if supervisor.mode() != before {
-                        warn!(?e, "emergency");
-                    }
-                }
+                Some(Input::Emergency(e)) => on_emergency(&mut supervisor, e),
                 Some(Input::Mocap(m)) => {
                     if m.is_finite() {
-                        let velocity = supervisor.pose().map(|p| {
-                            let dt = m.time - p.time;
-                            if dt > 1e-3 && dt < 0.5 { (m.position - p.position) / dt } else { p.velocity }
-                        }).unwrap_or_else(Vec3::zeros);
-                        let pose = Pose { time: m.time, position: m.position, velocity };
+                        let pose = pose_of_mocap(supervisor.pose(), &m);
                         supervisor.on_pose(pose);
                         let _ = outputs.try_send(Output::Pose(pose));
-                        let measured = Measured { position: m.position, velocity, yaw: yaw_of(m.attitude) };
+                        let measured = Measured { position: m.position, velocity: pose.velocity, yaw: yaw_of(m.attitude) };
                         mocap = Some((measured, local(start)));
                     } else {
                         rejected_zenoh += 1;
