@@ -55,6 +55,10 @@ struct Cli {
     /// Swarm id of the keys instead of the scenario's.
     #[arg(long)]
     swarm_id: Option<u32>,
+    /// Flies the drones with this motion model instead of the scenario's
+    /// `simulation.motion` (as `swarm run --motion` does).
+    #[arg(long, value_parser = ["kinematic", "quadrotor"])]
+    motion: Option<String>,
     /// The swarm's epoch (whole Unix seconds): the world's time 0 is that second, so its
     /// time is the swarm time of agents on `--clock system` and of gateways: it waits
     /// for an epoch to come, and after it starts at the swarm time of its start.
@@ -86,6 +90,11 @@ async fn main() -> anyhow::Result<()> {
         .with_context(|| format!("reading {}", cli.scenario.display()))?;
     let scenario = scenario::Scenario::from_toml_str(&text)
         .with_context(|| format!("scenario {}", cli.scenario.display()))?;
+    let scenario = match cli.motion.as_deref() {
+        Some("quadrotor") => scenario.with_motion(scenario::Motion::Quadrotor)?,
+        Some(_) => scenario.with_motion(scenario::Motion::Kinematic)?,
+        None => scenario,
+    };
     let seed = cli.seed.unwrap_or(scenario.seed);
     let swarm = cli.swarm_id.unwrap_or(scenario.swarm_id);
     let mut world = WorldPeer::new(
