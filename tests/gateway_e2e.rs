@@ -9,8 +9,10 @@
 //!
 //! The peer binaries must be built next to `swarm` (`cargo build --release --workspace`).
 
+mod common;
+
+use common::{peer_binary, repo};
 use std::net::{TcpListener, UdpSocket};
-use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -23,24 +25,6 @@ const AGENTS: u32 = 4;
 /// Simulated (and wall) seconds: the embedded run arrives at about 20 s.
 const DURATION_S: f64 = 34.0;
 const REFERENCE: [f64; 3] = [14.0, 8.0, 6.0];
-
-fn repo() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn peer_binary(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_BIN_EXE_swarm"))
-        .parent()
-        .expect("swarm has a directory");
-    let p = dir.join(name);
-    assert!(
-        p.is_file(),
-        "{} is missing: build the peers into the same target dir first \
-         (cargo build --release --workspace)",
-        p.display()
-    );
-    p
-}
 
 /// Stops its children on drop (SIGTERM, then SIGKILL), also when the test fails.
 #[derive(Default)]

@@ -3,6 +3,9 @@
 //! multicast), faults injected live. The peer binaries must be built next to `swarm`
 //! (`cargo build --release --workspace`). The runs share the machine: one at a time.
 
+mod common;
+
+use common::{peer_binary, repo};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -23,25 +26,8 @@ static SERIAL: Mutex<()> = Mutex::new(());
 
 const SCENARIO: &str = "configs/scenarios/thesis-static-hard.toml";
 
-fn repo() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
 fn swarm() -> &'static str {
     env!("CARGO_BIN_EXE_swarm")
-}
-
-/// A peer binary next to `swarm`, or a panic saying how to build it.
-fn peer_binary(name: &str) -> PathBuf {
-    let dir = Path::new(swarm()).parent().expect("swarm has a directory");
-    let p = dir.join(name);
-    assert!(
-        p.is_file(),
-        "{} is missing: build the peers into the same target dir first \
-         (cargo build --release --workspace)",
-        p.display()
-    );
-    p
 }
 
 /// Kills its children on drop (also when a test fails).
