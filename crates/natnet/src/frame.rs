@@ -252,6 +252,10 @@ pub fn decode_frame_into(
     } else {
         f64::from(r.f32("timestamp")?)
     };
+    // The receiver dates its poses by it: a NaN would poison its clock.
+    if !timestamp.is_finite() {
+        return Err(NatNetError::NotFinite("timestamp"));
+    }
     let (mut camera_mid_exposure, mut data_received, mut transmit) = (None, None, None);
     if v.at_least(3, 0) {
         camera_mid_exposure = Some(r.u64("mid-exposure stamp")?);

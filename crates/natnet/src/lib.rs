@@ -136,6 +136,8 @@ pub enum NatNetError {
     TrailingBytes(usize),
     #[error("NatNet {0} is older than 2.0, not supported")]
     UnsupportedVersion(Version),
+    #[error("{0} is not a finite number")]
+    NotFinite(&'static str),
 }
 
 /// A message header.

@@ -209,6 +209,26 @@ fn the_end_of_data_tag_may_be_missing_but_nothing_else_may_follow() {
 }
 
 #[test]
+fn a_timestamp_that_is_not_a_finite_number_is_refused() {
+    // Found by the fuzzer: a NaN timestamp gave the receiver's poses a NaN time.
+    let v = Version::new(3, 1);
+    let full = FrameBytes::full(v);
+    let at = full
+        .windows(8)
+        .position(|w| w == 12.5f64.to_le_bytes())
+        .expect("the timestamp's bytes");
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let mut spoiled = full.clone();
+        spoiled[at..at + 8].copy_from_slice(&bad.to_le_bytes());
+        assert_eq!(
+            frame(&spoiled, v),
+            Err(NatNetError::NotFinite("timestamp")),
+            "{bad}"
+        );
+    }
+}
+
+#[test]
 fn every_cut_short_frame_is_an_error() {
     for v in VERSIONS {
         let full = FrameBytes::full(v);

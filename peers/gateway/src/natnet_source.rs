@@ -351,11 +351,16 @@ impl NatNetTracker {
             .clock
             .exposure_time(swarm_time, server_latency, frame.timestamp);
         let a = frames::optitrack_attitude_to_enu(&q);
-        Some(MocapPose {
+        let pose = MocapPose {
             time,
             position: frames::optitrack_to_enu(Vec3::new(p[0], p[1], p[2])),
             attitude: [a.w, a.x, a.y, a.z],
-        })
+        };
+        // A timestamp far out of range can still make the time overflow.
+        if !pose.is_finite() {
+            return self.reject(natnet::NatNetError::NotFinite("the pose's time"));
+        }
+        Some(pose)
     }
 
     /// Seconds from the cameras' mid-exposure to the frame leaving the server.
