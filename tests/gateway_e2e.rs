@@ -11,10 +11,10 @@
 
 mod common;
 
-use common::{peer_binary, repo};
+use common::{Children, peer_binary, repo};
 use std::net::{TcpListener, UdpSocket};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::process::{Command, Stdio};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use serde_json::Value;
 
@@ -25,40 +25,6 @@ const AGENTS: u32 = 4;
 /// Simulated (and wall) seconds: the embedded run arrives at about 20 s.
 const DURATION_S: f64 = 34.0;
 const REFERENCE: [f64; 3] = [14.0, 8.0, 6.0];
-
-/// Stops its children on drop (SIGTERM, then SIGKILL), also when the test fails.
-#[derive(Default)]
-struct Children(Vec<Child>);
-
-impl Children {
-    fn spawn(&mut self, cmd: &mut Command) {
-        self.0.push(cmd.spawn().expect("spawn"));
-    }
-
-    fn terminate(&mut self) {
-        for c in &mut self.0 {
-            if c.try_wait().ok().flatten().is_none() {
-                let _ = Command::new("kill")
-                    .args(["-TERM", &c.id().to_string()])
-                    .status();
-            }
-        }
-        for c in &mut self.0 {
-            let until = Instant::now() + Duration::from_secs(5);
-            while c.try_wait().ok().flatten().is_none() && Instant::now() < until {
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        self.terminate();
-    }
-}
 
 fn free_tcp_port() -> u16 {
     TcpListener::bind("127.0.0.1:0")
@@ -218,18 +184,7 @@ fn a_team_flies_thesis_static_through_gateways_and_simulated_px4s_without_contac
         );
     }
     // The world ends at its duration and writes its record.
-    let until = Instant::now() + Duration::from_secs_f64(DURATION_S + 60.0);
-    let status = loop {
-        if let Some(s) = children.0[0].try_wait().expect("try_wait") {
-            break s;
-        }
-        assert!(
-            Instant::now() < until,
-            "the world did not end (logs in {})",
-            dir.display()
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let status = children.wait_first(Duration::from_secs_f64(DURATION_S + 60.0));
     children.terminate();
     assert!(
         status.success(),

@@ -5,10 +5,10 @@
 
 mod common;
 
-use common::{peer_binary, repo};
+use common::{Children, peer_binary, repo};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -28,55 +28,6 @@ const SCENARIO: &str = "configs/scenarios/thesis-static-hard.toml";
 
 fn swarm() -> &'static str {
     env!("CARGO_BIN_EXE_swarm")
-}
-
-/// Kills its children on drop (also when a test fails).
-#[derive(Default)]
-struct Guard(Vec<Child>);
-
-impl Guard {
-    fn spawn(&mut self, cmd: &mut Command) -> u32 {
-        let child = cmd.spawn().expect("spawn");
-        let pid = child.id();
-        self.0.push(child);
-        pid
-    }
-
-    /// Waits for the first child to exit (the orchestrator), within `limit`.
-    fn wait_first(&mut self, limit: Duration) -> std::process::ExitStatus {
-        let start = Instant::now();
-        loop {
-            if let Some(s) = self.0[0].try_wait().expect("try_wait") {
-                return s;
-            }
-            assert!(
-                start.elapsed() < limit,
-                "swarm run did not end in {limit:?}"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-}
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            if c.try_wait().ok().flatten().is_none() {
-                // SIGTERM first, so that `swarm` stops its own children.
-                let _ = Command::new("kill")
-                    .args(["-TERM", &c.id().to_string()])
-                    .status();
-            }
-        }
-        for c in &mut self.0 {
-            let until = Instant::now() + Duration::from_secs(5);
-            while c.try_wait().ok().flatten().is_none() && Instant::now() < until {
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
 }
 
 fn tempdir(name: &str) -> PathBuf {
@@ -218,7 +169,7 @@ impl Watch {
     }
 }
 
-fn assert_clean_finish(guard: &mut Guard, report: &Path, limit: Duration) -> Value {
+fn assert_clean_finish(guard: &mut Children, report: &Path, limit: Duration) -> Value {
     let status = guard.wait_first(limit);
     assert!(status.success(), "swarm run --zenoh failed: {status}");
     let m = metrics(report);
@@ -233,7 +184,7 @@ fn frontal_case_over_zenoh_reaches_the_reference_without_collision() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let report = tempdir("frontal");
     let started = Instant::now();
-    let mut guard = Guard::default();
+    let mut guard = Children::default();
     // Real time: at a time scale of 2 a loaded machine has been seen to split twice.
     guard.spawn(&mut zenoh_cmd(6, 1.0, &report));
     let m = assert_clean_finish(&mut guard, &report, Duration::from_secs(90));
@@ -339,7 +290,7 @@ fn a_radio_latency_that_is_no_duration_is_refused_before_anything_starts() {
 fn malformed_and_oversized_radio_payloads_are_counted_and_dropped() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let report = tempdir("rogue");
-    let mut guard = Guard::default();
+    let mut guard = Children::default();
     guard.spawn(&mut zenoh_cmd(6, 2.0, &report));
     let procs = processes(&report, "06-gdofcr", Duration::from_secs(60));
     let endpoint = procs["endpoint"].as_str().unwrap().to_string();
@@ -451,7 +402,7 @@ fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
     let members = access::Swarm::new(swarm_id, &[0, 1, 2, 3, spare], &[]).unwrap();
     access::write_credentials(&creds, &members, &access::CredentialsOptions::default())
         .expect("credentials");
-    let mut guard = Guard::default();
+    let mut guard = Children::default();
     let mut cmd = zenoh_cmd(6, 1.0, &report);
     cmd.arg("--secure").arg("--credentials").arg(&creds);
     guard.spawn(&mut cmd);
@@ -660,7 +611,7 @@ fn keys_of(scenario: &str) -> (u32, Keys) {
 fn a_live_partition_splits_by_connectivity_and_heal_merges() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let report = tempdir("partition");
-    let mut guard = Guard::default();
+    let mut guard = Children::default();
     guard.spawn(&mut zenoh_cmd_of(FAULTS, 0, 1.0, &report));
     let procs = processes(&report, "00-gdofcr", Duration::from_secs(60));
     let endpoint = procs["endpoint"].as_str().unwrap().to_string();
@@ -726,7 +677,7 @@ fn a_live_partition_splits_by_connectivity_and_heal_merges() {
 fn a_killed_agent_is_dropped_and_rejoins_by_merging_when_restarted() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let report = tempdir("kill");
-    let mut guard = Guard::default();
+    let mut guard = Children::default();
     guard.spawn(&mut zenoh_cmd_of(FAULTS, 0, 1.0, &report));
     let procs = processes(&report, "00-gdofcr", Duration::from_secs(60));
     let endpoint = procs["endpoint"].as_str().unwrap().to_string();

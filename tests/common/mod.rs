@@ -1,5 +1,9 @@
 //! What the multi-process tests of the `swarm` package share: the repository and the
-//! peer binaries built next to `swarm`.
+//! peer binaries built next to `swarm`, and a guard that stops the processes a test
+//! started.
+
+// Each test binary compiles this module and uses part of it.
+#![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 
@@ -22,4 +26,59 @@ pub fn peer_binary(name: &str) -> PathBuf {
         p.display()
     );
     p
+}
+
+/// Processes of a test, stopped on drop (also when the test fails): SIGTERM first, so
+/// that each stops its own children and writes what it writes at the end, then SIGKILL
+/// after 5 s.
+#[derive(Default)]
+pub struct Children(pub Vec<std::process::Child>);
+
+impl Children {
+    /// Starts `cmd`; its pid.
+    pub fn spawn(&mut self, cmd: &mut std::process::Command) -> u32 {
+        let child = cmd.spawn().expect("spawn");
+        let pid = child.id();
+        self.0.push(child);
+        pid
+    }
+
+    /// Waits for the first child to exit (the one the others serve), within `limit`.
+    pub fn wait_first(&mut self, limit: std::time::Duration) -> std::process::ExitStatus {
+        let start = std::time::Instant::now();
+        loop {
+            if let Some(s) = self.0[0].try_wait().expect("try_wait") {
+                return s;
+            }
+            assert!(
+                start.elapsed() < limit,
+                "the first process did not end in {limit:?}"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+
+    pub fn terminate(&mut self) {
+        for c in &mut self.0 {
+            if c.try_wait().ok().flatten().is_none() {
+                let _ = std::process::Command::new("kill")
+                    .args(["-TERM", &c.id().to_string()])
+                    .status();
+            }
+        }
+        for c in &mut self.0 {
+            let until = std::time::Instant::now() + std::time::Duration::from_secs(5);
+            while c.try_wait().ok().flatten().is_none() && std::time::Instant::now() < until {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        self.terminate();
+    }
 }

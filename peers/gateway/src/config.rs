@@ -636,6 +636,20 @@ pub enum VehicleSetup {
 }
 
 impl VehicleSetup {
+    pub fn agent(&self) -> protocol::AgentId {
+        match self {
+            Self::Mavlink(s) => s.agent,
+            Self::Bebop(s) => s.agent,
+        }
+    }
+
+    pub fn swarm_id(&self) -> u32 {
+        match self {
+            Self::Mavlink(s) => s.swarm_id,
+            Self::Bebop(s) => s.swarm_id,
+        }
+    }
+
     /// Reads the gateway file at `path` (any vehicle kind), its agent file and its
     /// geofence.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use swarm_gateway::config::{BebopSetup, VehicleSetup};
+use swarm_gateway::config::VehicleSetup;
 use swarm_gateway::safety::Emergency;
 use transport::SessionOverrides;
 use transport::keys::Keys;
@@ -111,42 +111,49 @@ fn setpoint_opener(zenoh: &ZenohArgs, swarm_id: u32) -> Result<Option<seal::Open
     }
 }
 
-/// `run` for a Bebop: `--check` prints the resolved file; otherwise flies until a signal.
-async fn run_bebop(setup: BebopSetup, check: bool, zenoh: ZenohArgs) -> Result<()> {
-    let b = &setup.bebop;
-    if check {
-        println!(
-            "agent {} of swarm {}: bebop at {}:{} (d2c port {}), take-off to {} m, PCMD at {} Hz (max tilt {} deg, vertical {} m/s, yaw {} deg/s), geofence {:?}..{:?}, watchdog hold {} s / land {} s, mocap {:?}",
+/// What `run --check` prints of a resolved gateway file.
+fn describe(setup: &VehicleSetup) -> String {
+    match setup {
+        VehicleSetup::Mavlink(setup) => format!(
+            "agent {} of swarm {}: {} ({:?}), take-off to {} m, setpoints at {} Hz, geofence {:?}..{:?}, watchdog hold {} s / land {} s, signing {}",
             setup.agent,
             setup.swarm_id,
-            b.address,
-            b.discovery_port,
-            b.d2c_port,
-            b.takeoff_height,
-            b.pcmd_rate,
-            b.max_tilt_deg,
-            b.max_vertical_speed,
-            b.max_yaw_rate_deg,
+            setup.mavlink.url,
+            setup.mavlink.stack,
+            setup.mavlink.takeoff_height,
+            setup.mavlink.setpoint_rate,
             setup.fence.min.as_slice(),
             setup.fence.max.as_slice(),
             setup.safety.hold_after,
             setup.safety.land_after,
-            setup.mocap.source,
-        );
-        return Ok(());
+            if setup.signing_key.is_some() {
+                "on"
+            } else {
+                "off"
+            },
+        ),
+        VehicleSetup::Bebop(setup) => {
+            let b = &setup.bebop;
+            format!(
+                "agent {} of swarm {}: bebop at {}:{} (d2c port {}), take-off to {} m, PCMD at {} Hz (max tilt {} deg, vertical {} m/s, yaw {} deg/s), geofence {:?}..{:?}, watchdog hold {} s / land {} s, mocap {:?}",
+                setup.agent,
+                setup.swarm_id,
+                b.address,
+                b.discovery_port,
+                b.d2c_port,
+                b.takeoff_height,
+                b.pcmd_rate,
+                b.max_tilt_deg,
+                b.max_vertical_speed,
+                b.max_yaw_rate_deg,
+                setup.fence.min.as_slice(),
+                setup.fence.max.as_slice(),
+                setup.safety.hold_after,
+                setup.safety.land_after,
+                setup.mocap.source,
+            )
+        }
     }
-    let opener = setpoint_opener(&zenoh, setup.swarm_id)?;
-    let session = zenoh.open(access::Identity::Gateway(setup.agent)).await?;
-    let state =
-        swarm_gateway::run::run_bebop_sealed(setup, &session, opener, transport::shutdown_signal())
-            .await;
-    session
-        .close()
-        .await
-        .map_err(|e| anyhow::anyhow!("closing the zenoh session: {e}"))?;
-    let state = state?;
-    tracing::info!(phase = %state.phase, counters = ?state.counters, "stopped");
-    Ok(())
 }
 
 #[tokio::main(flavor = "multi_thread")]
@@ -158,36 +165,15 @@ async fn main() -> Result<()> {
             check,
             zenoh,
         } => {
-            let setup = match VehicleSetup::load(&config)
-                .with_context(|| format!("gateway file {}", config.display()))?
-            {
-                VehicleSetup::Mavlink(setup) => setup,
-                VehicleSetup::Bebop(setup) => return run_bebop(setup, check, zenoh).await,
-            };
+            let setup = VehicleSetup::load(&config)
+                .with_context(|| format!("gateway file {}", config.display()))?;
             if check {
-                println!(
-                    "agent {} of swarm {}: {} ({:?}), take-off to {} m, setpoints at {} Hz, geofence {:?}..{:?}, watchdog hold {} s / land {} s, signing {}",
-                    setup.agent,
-                    setup.swarm_id,
-                    setup.mavlink.url,
-                    setup.mavlink.stack,
-                    setup.mavlink.takeoff_height,
-                    setup.mavlink.setpoint_rate,
-                    setup.fence.min.as_slice(),
-                    setup.fence.max.as_slice(),
-                    setup.safety.hold_after,
-                    setup.safety.land_after,
-                    if setup.signing_key.is_some() {
-                        "on"
-                    } else {
-                        "off"
-                    },
-                );
+                println!("{}", describe(&setup));
                 return Ok(());
             }
-            let opener = setpoint_opener(&zenoh, setup.swarm_id)?;
-            let session = zenoh.open(access::Identity::Gateway(setup.agent)).await?;
-            let state = swarm_gateway::run::run_sealed(
+            let opener = setpoint_opener(&zenoh, setup.swarm_id())?;
+            let session = zenoh.open(access::Identity::Gateway(setup.agent())).await?;
+            let state = swarm_gateway::run::run_vehicle_sealed(
                 setup,
                 &session,
                 opener,

@@ -20,7 +20,9 @@ use crate::autopilot::codec::Codec;
 use crate::autopilot::link::{Framing, Link};
 use crate::autopilot::vehicle::{Phase, VehicleEvent, VehicleSession};
 pub use crate::bebop::drive_bebop;
-use crate::config::{BebopSetup, GatewaySetup, MocapConfig, MocapForward, MocapSource, parse_url};
+use crate::config::{
+    BebopSetup, GatewaySetup, MocapConfig, MocapForward, MocapSource, VehicleSetup, parse_url,
+};
 use crate::messages::{GatewayState, MocapPose};
 use crate::natnet_source;
 use crate::safety::{Emergency, SafetyMode, Supervisor};
@@ -316,6 +318,19 @@ pub async fn run_sealed(
         move |rx, out_tx| tokio::spawn(drive(setup, link, rx, out_tx)),
     )
     .await
+}
+
+/// [`run_sealed`] or [`run_bebop_sealed`], as the gateway file's vehicle is.
+pub async fn run_vehicle_sealed(
+    setup: VehicleSetup,
+    session: &zenoh::Session,
+    setpoint_opener: Option<seal::Opener>,
+    shutdown: impl Future<Output = ()>,
+) -> Result<GatewayState, GatewayError> {
+    match setup {
+        VehicleSetup::Mavlink(s) => run_sealed(s, session, setpoint_opener, shutdown).await,
+        VehicleSetup::Bebop(s) => run_bebop_sealed(s, session, setpoint_opener, shutdown).await,
+    }
 }
 
 /// [`run`] for a Bebop ([`drive_bebop`]).

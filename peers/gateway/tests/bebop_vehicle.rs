@@ -17,7 +17,7 @@
 
 mod common;
 
-use common::{python, wall, workspace_root};
+use common::{python, read_log, wall, workspace_root};
 use std::process::Stdio;
 use std::time::Duration;
 
@@ -191,19 +191,7 @@ async fn fly(name: &str, scenario: Scenario, timeout: f64) -> Flight {
     drop(stdin);
     let _ = tokio::time::timeout(Duration::from_secs(5), drone.wait()).await;
     let _ = drone.kill().await;
-    let text = std::fs::read_to_string(&log_path).unwrap_or_default();
-    let mut log: Vec<Value> = text
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect();
-    let summary = match log.last().and_then(|v| v.get("summary")) {
-        Some(s) => {
-            let s = s.clone();
-            log.pop();
-            s
-        }
-        None => Value::Null,
-    };
+    let (log, summary) = read_log(&log_path);
     let _ = std::fs::remove_dir_all(&dir);
     if flying_at.is_none() {
         silent_at = None;

@@ -15,7 +15,7 @@
 
 mod common;
 
-use common::{python, wall, workspace_root};
+use common::{python, read_log, wall, workspace_root};
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 use std::path::PathBuf;
 use std::process::Stdio;
@@ -280,19 +280,7 @@ async fn fly_over(
     states.push(last);
     let _ = tokio::time::timeout(Duration::from_secs(5), vehicle.wait()).await;
     let _ = vehicle.kill().await;
-    let text = std::fs::read_to_string(&log_path).unwrap_or_default();
-    let mut log: Vec<Value> = text
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect();
-    let summary = match log.last().and_then(|v| v.get("summary")) {
-        Some(s) => {
-            let s = s.clone();
-            log.pop();
-            s
-        }
-        None => Value::Null,
-    };
+    let (log, summary) = read_log(&log_path);
     let _ = std::fs::remove_dir_all(&dir);
     drop(plugged);
     Flight {

@@ -11,7 +11,7 @@ use std::io;
 use std::net::SocketAddr;
 use std::time::Duration;
 
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::net::{TcpStream, UdpSocket};
 use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
@@ -116,36 +116,8 @@ impl Link {
                 Ok(n)
             }
             Link::UdpOut { socket } => socket.recv(buf).await,
-            Link::Tcp { stream, .. } => match stream {
-                Some(s) => match s.read(buf).await {
-                    Ok(0) => {
-                        *stream = None;
-                        Err(io::ErrorKind::UnexpectedEof.into())
-                    }
-                    Ok(n) => Ok(n),
-                    Err(e) => {
-                        *stream = None;
-                        Err(e)
-                    }
-                },
-                None => std::future::pending().await,
-            },
-            Link::Serial { port, .. } => match port {
-                Some(p) => match p.read(buf).await {
-                    // End of file: the device went away (a pseudo-terminal's other end
-                    // closed; a USB device gives an error instead).
-                    Ok(0) => {
-                        *port = None;
-                        Err(io::ErrorKind::UnexpectedEof.into())
-                    }
-                    Ok(n) => Ok(n),
-                    Err(e) => {
-                        *port = None;
-                        Err(e)
-                    }
-                },
-                None => std::future::pending().await,
-            },
+            Link::Tcp { stream, .. } => recv_stream(stream, buf).await,
+            Link::Serial { port, .. } => recv_stream(port, buf).await,
         }
     }
 
@@ -157,26 +129,8 @@ impl Link {
                 None => Ok(()),
             },
             Link::UdpOut { socket } => socket.send(bytes).await.map(drop),
-            Link::Tcp { stream, .. } => match stream {
-                Some(s) => {
-                    let r = s.write_all(bytes).await;
-                    if r.is_err() {
-                        *stream = None;
-                    }
-                    r
-                }
-                None => Ok(()),
-            },
-            Link::Serial { port, .. } => match port {
-                Some(p) => {
-                    let r = p.write_all(bytes).await;
-                    if r.is_err() {
-                        *port = None;
-                    }
-                    r
-                }
-                None => Ok(()),
-            },
+            Link::Tcp { stream, .. } => send_stream(stream, bytes).await,
+            Link::Serial { port, .. } => send_stream(port, bytes).await,
         }
     }
 
@@ -240,4 +194,44 @@ impl Link {
             }
         }
     }
+}
+
+/// Bytes from a stream link (TCP, serial) while it is up; it is down (`None`) after an
+/// error or the end of the stream (a closed connection, a device gone away: a
+/// pseudo-terminal's other end closing gives an end of file, a USB device an error),
+/// and waits while down.
+async fn recv_stream<S: AsyncRead + Unpin>(
+    stream: &mut Option<S>,
+    buf: &mut [u8],
+) -> io::Result<usize> {
+    let Some(s) = stream else {
+        return std::future::pending().await;
+    };
+    match s.read(buf).await {
+        Ok(0) => {
+            *stream = None;
+            Err(io::ErrorKind::UnexpectedEof.into())
+        }
+        Ok(n) => Ok(n),
+        Err(e) => {
+            *stream = None;
+            Err(e)
+        }
+    }
+}
+
+/// Writes a frame to a stream link that is up (nothing while it is down); an error takes
+/// it down.
+async fn send_stream<S: AsyncWrite + Unpin>(
+    stream: &mut Option<S>,
+    bytes: &[u8],
+) -> io::Result<()> {
+    let Some(s) = stream else {
+        return Ok(());
+    };
+    let r = s.write_all(bytes).await;
+    if r.is_err() {
+        *stream = None;
+    }
+    r
 }

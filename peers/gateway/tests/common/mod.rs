@@ -1,5 +1,9 @@
 //! What the gateway's tests against third-party implementations share: where the
-//! workspace is, the Python interpreter that has the pinned oracles, and wall time.
+//! workspace is, the Python interpreter that has the pinned oracles, wall time, and the
+//! stand-ins' logs.
+
+// Each test binary compiles this module and uses part of it.
+#![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -29,4 +33,24 @@ pub fn wall() -> f64 {
         .duration_since(UNIX_EPOCH)
         .unwrap()
         .as_secs_f64()
+}
+
+/// A stand-in's log: one JSON value per line, the last one `{"summary": ...}`. The
+/// entries and the summary (`Null` when the stand-in ended without writing it); lines
+/// that are not JSON are skipped.
+pub fn read_log(path: &Path) -> (Vec<serde_json::Value>, serde_json::Value) {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let mut log: Vec<serde_json::Value> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    let summary = match log.last().and_then(|v| v.get("summary")) {
+        Some(s) => {
+            let s = s.clone();
+            log.pop();
+            s
+        }
+        None => serde_json::Value::Null,
+    };
+    (log, summary)
 }
