@@ -52,6 +52,9 @@ enum Command {
         /// (default report directory: reports/<scenario name>-<motion>/).
         #[arg(long, value_enum, conflicts_with = "zenoh")]
         motion: Option<cmd::run::MotionArg>,
+        /// Simulated seconds instead of the scenario's `duration`.
+        #[arg(long, conflicts_with = "zenoh")]
+        duration: Option<f64>,
         /// Neither record the snapshots at splits and merges nor render the figures
         /// and index.html (metrics, traces and events are still written).
         #[arg(long, conflicts_with = "zenoh")]
@@ -116,6 +119,9 @@ enum Command {
     /// agent, the world, the emulator, the gateways and the operator, and the
     /// access-control list (README "A closed swarm").
     Keys(cmd::keys::KeysArgs),
+    /// How the cost grows with the number of drones (4 to 128): runs each size's
+    /// scenario in a child process and writes a table, JSON and a log-log plot.
+    Scale(cmd::scale::ScaleArgs),
     /// Medians of the hot paths in microseconds, measured in-process.
     Bench {
         /// Print one JSON object instead of a table.
@@ -145,6 +151,7 @@ fn main() -> ExitCode {
         }),
         Command::Fault(args) => cmd::fault::run(&args),
         Command::Keys(args) => cmd::keys::run(&args),
+        Command::Scale(args) => cmd::scale::run(&args),
         Command::Report { dir } => cmd::report::run(&dir),
         Command::Run {
             scenario,
@@ -182,6 +189,7 @@ fn main() -> ExitCode {
             only,
             seed,
             motion,
+            duration,
             no_plots,
             ..
         } => cmd::run::run(&cmd::run::RunArgs {
@@ -190,6 +198,7 @@ fn main() -> ExitCode {
             only,
             seed,
             motion: motion.map(Into::into),
+            duration,
             no_plots,
         }),
     };

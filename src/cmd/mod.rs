@@ -9,6 +9,7 @@ pub mod progress;
 pub mod region;
 pub mod report;
 pub mod run;
+pub mod scale;
 pub mod tables;
 pub mod zenoh_run;
 

@@ -1,11 +1,11 @@
-//! `swarm run SCENARIO [--report DIR] [--only N] [--seed N] [--no-plots]`: runs a
-//! scenario (every variant of its sweep, or one) in this process, prints a table of the
-//! runs and their summary, and writes `DIR/metrics.json`, `DIR/scenario.toml` (a copy),
-//! `DIR/trace-<variant>.csv`, `DIR/events-<variant>.json` and, unless `--no-plots`,
-//! `DIR/snapshots-<variant>.json` and the report (`report`: figures and `index.html`);
-//! default `DIR`: `reports/<scenario name>/`. Progress goes to stderr. A run that
-//! breaks a membership invariant (`sim::invariants`) fails the command, naming the
-//! variant and seed that replay it.
+//! `swarm run SCENARIO [--report DIR] [--only N] [--seed N] [--duration S] [--no-plots]`:
+//! runs a scenario (every variant of its sweep, or one) in this process, prints a table
+//! of the runs and their summary, and writes `DIR/metrics.json`, `DIR/scenario.toml` (a
+//! copy), `DIR/trace-<variant>.csv`, `DIR/events-<variant>.json` and, unless
+//! `--no-plots`, `DIR/snapshots-<variant>.json` and the report (`report`: figures and
+//! `index.html`); default `DIR`: `reports/<scenario name>/`. Progress goes to stderr. A
+//! run that breaks a membership invariant (`sim::invariants`) fails the command, naming
+//! the variant and seed that replay it.
 
 use std::fmt::Write as _;
 use std::io::BufWriter;
@@ -29,6 +29,8 @@ pub struct RunArgs {
     pub seed: Option<u64>,
     /// The motion model instead of the scenario's.
     pub motion: Option<scenario::Motion>,
+    /// Simulated seconds instead of the scenario's `duration`.
+    pub duration: Option<f64>,
     /// Neither record snapshots nor render the report.
     pub no_plots: bool,
 }
@@ -89,6 +91,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             .with_motion(motion)
             .with_context(|| format!("{}", path.display()))?;
         default_dir = format!("{}-{}", scenario.name, motion_name(motion));
+    }
+    if let Some(duration) = args.duration {
+        let mut patch = toml::Table::new();
+        patch.insert("duration".into(), toml::Value::Float(duration));
+        scenario = scenario
+            .patched(&patch)
+            .with_context(|| format!("{}: --duration {duration}", path.display()))?;
     }
     let seed = args.seed.unwrap_or(scenario.seed);
     let count = scenario.variants().len();
