@@ -176,6 +176,11 @@ fn assert_clean_finish(guard: &mut Children, report: &Path, limit: Duration) -> 
     let run = &m["runs"][0];
     assert_eq!(run["collisions"]["robot_robot"], 0, "{run}");
     assert_eq!(run["collisions"]["robot_obstacle"], 0, "{run}");
+    // The world measures the clearances as the embedded simulation does, and a run
+    // without contact has none below zero.
+    let clearance = &run["min_clearance_m"];
+    let robots = clearance["robot_robot"].as_f64();
+    assert!(robots.is_some_and(|c| c >= 0.0), "{clearance}");
     m
 }
 

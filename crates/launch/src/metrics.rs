@@ -168,6 +168,7 @@ pub fn compute_metrics(
     let last = frames
         .last()
         .map_or_else(|| vec![Vec3::zeros(); ids.len()], |(_, p)| p.clone());
+    measures.set_clearance(record.min_clearance);
     measures.finish(
         v,
         seed,

@@ -48,7 +48,7 @@ use thiserror::Error;
 use tracing::{debug, info, warn};
 use transport::keys::Keys;
 use transport::messages::{self, Clock, Pose, Sensed, Setpoint};
-use world::{CollisionCounter, Collisions, Contact, DroneModel, Percentiles, PoseSensor, World};
+use world::{Clearance, CollisionCounter, Collisions, Contact, DroneModel, Percentiles, PoseSensor, World};
 use zenoh::Session;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -149,6 +149,10 @@ pub struct Record {
     /// Simulated time reached (s).
     pub end_time: f64,
     pub collisions: Collisions,
+    /// The smallest clearances between bodies over the run, measured as `sim` measures
+    /// them (negative: a contact).
+    #[serde(default)]
+    pub min_clearance: Clearance,
     pub setpoints: u64,
     pub malformed_setpoints: u64,
     /// Sealed setpoints refused, by reason (a closed swarm only: forged, replayed,
@@ -504,6 +508,7 @@ impl WorldPeer {
             time_scale: self.config.time_scale,
             end_time: self.time(),
             collisions: self.collisions.counts(),
+            min_clearance: self.collisions.min_clearance(),
             setpoints: self.setpoints,
             malformed_setpoints: self.malformed,
             refused_setpoints: self
@@ -834,6 +839,10 @@ mod tests {
             collisions: Collisions {
                 robot_robot: 1,
                 robot_obstacle: 2,
+            },
+            min_clearance: Clearance {
+                robot_robot: Some(0.15),
+                robot_obstacle: None,
             },
             setpoints: 10,
             malformed_setpoints: 1,
