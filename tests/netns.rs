@@ -571,7 +571,9 @@ fn cut_and_throttled_links_split_the_team_and_it_merges_again() {
     // and setpoints cross that link in this test (on a drone they stay on board), came
     // within contact once in three runs (README, "Real links").
     let throttled_at = feed.now();
-    bed.throttle(2, "1mbit", "32kb", "100ms");
+    // SWARM_NETNS_THROTTLE sets another rate for experiments (`256kbit`: saturated).
+    let rate = std::env::var("SWARM_NETNS_THROTTLE").unwrap_or_else(|_| "1mbit".into());
+    bed.throttle(2, &rate, "32kb", "100ms");
     let from = feed.history.len();
     feed.pass(Duration::from_secs(4));
     bed.unthrottle(2);

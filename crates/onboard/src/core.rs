@@ -36,7 +36,7 @@ use geom::{ConvexPolytope3, SensedObstacle, Vec3};
 use planner::{Neighbour, Planner, PlannerError, PlannerObstacle, PlannerParams};
 use protocol::{Agent, AgentId, Event, Reference, Target, TeamId, Time};
 use thiserror::Error;
-use tracing::{debug, trace};
+use tracing::{debug, trace, warn};
 
 use crate::records::{Pose, Setpoint, Telemetry};
 use crate::stopwatch::{Stopwatch, WallStopwatch};
@@ -157,6 +157,9 @@ pub enum Output {
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct OnboardStats {
     pub planner_steps: u64,
+    /// Planner steps at which the own pose was older than `pose_timeout`: the drone
+    /// was sent a hover instead of a plan.
+    pub stale_own_pose: u64,
     pub ticks: u64,
     pub radio_in: u64,
     /// Inputs the core dropped, by `<channel>/<reason>`.
@@ -181,6 +184,8 @@ pub struct Onboard<S: Stopwatch = WallStopwatch> {
     /// non-negative finite times (ordered like them).
     wakes: BTreeMap<u64, u32>,
     own_pose: Option<Pose>,
+    /// The last planner step found the own pose stale (warned once per such spell).
+    own_pose_stale: bool,
     poses: BTreeMap<AgentId, Pose>,
     sensed: Vec<SensedObstacle>,
     shapes: Vec<ConvexPolytope3>,
@@ -239,6 +244,7 @@ impl<S: Stopwatch> Onboard<S> {
             release_due: None,
             wakes: BTreeMap::new(),
             own_pose: None,
+            own_pose_stale: false,
             poses: BTreeMap::new(),
             sensed: Vec::new(),
             shapes: Vec::new(),
@@ -481,25 +487,52 @@ impl<S: Stopwatch> Onboard<S> {
             return;
         };
         self.stats.planner_steps += 1;
+        let params = *self.planner.params();
+        if now - me.time > self.config.pose_timeout {
+            // Where the drone is is no longer known: nothing to plan from. It brakes to
+            // a hover (as its vehicle would once the setpoints stop) rather than fly
+            // on, towards neighbours it can no longer place against itself.
+            if !self.own_pose_stale {
+                warn!(
+                    agent = self.agent.id(),
+                    age = now - me.time,
+                    "own pose stale: hover"
+                );
+            }
+            self.own_pose_stale = true;
+            self.stats.stale_own_pose += 1;
+            self.tracking.planned(now, me.position, Vec3::zeros());
+            self.outputs.push_back(Output::Setpoint(Setpoint {
+                time: now,
+                velocity: Vec3::zeros(),
+                target: self.target.as_ref().map(|t| t.position),
+            }));
+            return;
+        }
+        // Late poses (a congested link, poses sent at a lower rate than the planner's)
+        // are carried to now by their velocity, and what that can miss is kept as
+        // distance: a neighbour counts as large as the two poses' uncertainties allow.
+        self.own_pose_stale = false;
+        let here = me.position_at(now);
+        let own_uncertainty = me.uncertainty_at(now, params.max_speed, params.max_acceleration);
         let sensed = std::mem::take(&mut self.sensed);
         self.run_agent(
             now,
             protocol::Input::Observation {
                 now,
-                position: me.position,
+                position: here,
                 velocity: me.velocity,
                 sensed: &sensed,
             },
         );
 
         // Room for the drone's measured deviation from its setpoints (crate::tracking).
-        self.tracking.observe(now, me.position);
+        self.tracking.observe(now, here);
         self.planner.set_margin(self.tracking.margin());
-        let params = *self.planner.params();
         let radius = self.planner.radius();
         let preferred = self.target.as_ref().map_or(Vec3::zeros(), |t| {
             planner::preferred_velocity_to(
-                me.position,
+                here,
                 t.position,
                 params.max_speed,
                 self.config.slow_radius,
@@ -513,12 +546,14 @@ impl<S: Stopwatch> Onboard<S> {
             // A neighbour's pose of this instant may still be on its way: where it is
             // now, by its last velocity.
             let position = pose.position_at(now);
-            if (position - me.position).norm() <= params.neighbour_distance {
+            if (position - here).norm() <= params.neighbour_distance {
+                let uncertainty =
+                    pose.uncertainty_at(now, params.max_speed, params.max_acceleration);
                 self.neighbours.push(Neighbour {
                     position,
                     velocity: pose.velocity,
                     // Its margin is not known: like this drone's own (the same vehicle).
-                    radius,
+                    radius: radius + uncertainty + own_uncertainty,
                 });
             }
         }
@@ -530,15 +565,11 @@ impl<S: Stopwatch> Onboard<S> {
                 velocity: o.velocity,
             })
             .collect();
-        let velocity = self.planner.plan(
-            me.position,
-            me.velocity,
-            preferred,
-            &self.neighbours,
-            &obstacles,
-        );
+        let velocity =
+            self.planner
+                .plan(here, me.velocity, preferred, &self.neighbours, &obstacles);
         drop(obstacles);
-        self.tracking.planned(now, me.position, velocity);
+        self.tracking.planned(now, here, velocity);
         self.sensed = sensed;
         self.outputs.push_back(Output::Setpoint(Setpoint {
             time: now,
@@ -744,5 +775,111 @@ mod tests {
         assert_eq!(c.stats().planner_steps, 2);
         c.handle(Input::Tick { now: 0.45 });
         assert_eq!(c.stats().planner_steps, 3);
+    }
+    fn setpoints(c: &mut Onboard) -> Vec<Setpoint> {
+        std::iter::from_fn(|| c.poll_output())
+            .filter_map(|o| match o {
+                Output::Setpoint(s) => Some(s),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_drone_whose_own_pose_went_stale_is_sent_a_hover() {
+        let mut c = core(None);
+        // Steps on time, as on the system clock: none waits for poses.
+        c.config.pose_wait = 0.0;
+        let moving = Pose {
+            velocity: Vec3::new(1.0, 0.0, 0.0),
+            ..pose(0.0)
+        };
+        c.handle(Input::Poses {
+            now: 0.0,
+            poses: &[(0, moving), (1, pose(3.0)), (2, pose(-3.0))],
+        });
+        let first = setpoints(&mut c);
+        assert_eq!(first.len(), 1);
+        assert!(
+            first[0].velocity.norm() > 0.0,
+            "it plans while its pose is fresh"
+        );
+        // No pose since: once the own pose is older than the timeout (1 s), every step
+        // is a hover, counted.
+        for k in 1..=7 {
+            c.handle(Input::Tick {
+                now: 0.2 * f64::from(k),
+            });
+        }
+        let later = setpoints(&mut c);
+        let hovers: Vec<_> = later.iter().filter(|s| s.time > 1.0 + 1e-9).collect();
+        assert_eq!(hovers.len(), 2, "{later:?}");
+        assert!(
+            hovers.iter().all(|s| s.velocity == Vec3::zeros()),
+            "{hovers:?}"
+        );
+        assert_eq!(c.stats().stale_own_pose, 2);
+        // A fresh pose: planning again.
+        c.handle(Input::Poses {
+            now: 1.6,
+            poses: &[
+                (
+                    0,
+                    Pose {
+                        time: 1.6,
+                        ..moving
+                    },
+                ),
+                (
+                    1,
+                    Pose {
+                        time: 1.6,
+                        ..pose(3.0)
+                    },
+                ),
+                (
+                    2,
+                    Pose {
+                        time: 1.6,
+                        ..pose(-3.0)
+                    },
+                ),
+            ],
+        });
+        let again = setpoints(&mut c);
+        assert!(again.iter().any(|s| s.velocity.norm() > 0.0), "{again:?}");
+        assert_eq!(c.stats().stale_own_pose, 2);
+    }
+
+    #[test]
+    fn a_late_neighbour_is_kept_at_the_distance_its_pose_can_miss() {
+        let mut c = core(None);
+        c.config.pose_wait = 0.0;
+        let radius = c.planner.radius();
+        // The own pose of this instant, neighbour 1's from 0.3 s ago and neighbour 2's
+        // of this instant: 1 counts larger by a t^2 / 2 = 4 * 0.09 / 2 = 0.18 m, 2 not.
+        c.handle(Input::Poses {
+            now: 0.0,
+            poses: &[
+                (0, pose(0.0)),
+                (
+                    1,
+                    Pose {
+                        time: -0.3,
+                        ..pose(2.0)
+                    },
+                ),
+                (2, pose(-2.0)),
+            ],
+        });
+        assert_eq!(c.stats().planner_steps, 1);
+        let by_x = |x: f64| {
+            c.neighbours
+                .iter()
+                .find(|n| (n.position.x - x).abs() < 1e-9)
+                .map(|n| n.radius)
+        };
+        assert!((by_x(2.0).unwrap() - (radius + 0.18)).abs() < 1e-12);
+        assert_eq!(by_x(-2.0), Some(radius));
     }
 }

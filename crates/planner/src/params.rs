@@ -25,6 +25,10 @@ pub struct PlannerParams {
     /// The most [`Planner::set_margin`](crate::Planner::set_margin) may add to `radius`
     /// for the drone's measured tracking error (0: the radius is fixed).
     pub max_margin: f64,
+    /// The drones' acceleration limit (m/s^2): it bounds how far a drone can have strayed
+    /// from where its last pose's velocity carries it, by which a planner working from
+    /// late poses must keep more distance (`onboard`'s `Pose::uncertainty_at`).
+    pub max_acceleration: f64,
 }
 
 impl Default for PlannerParams {
@@ -38,6 +42,7 @@ impl Default for PlannerParams {
             neighbour_distance: 5.0,
             time_step: 0.2,
             max_margin: 0.0,
+            max_acceleration: 4.0,
         }
     }
 }
@@ -53,6 +58,7 @@ impl PlannerParams {
             ("radius", self.radius),
             ("neighbour_distance", self.neighbour_distance),
             ("time_step", self.time_step),
+            ("max_acceleration", self.max_acceleration),
         ];
         for (field, value) in fields {
             if !value.is_finite() {

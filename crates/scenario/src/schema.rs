@@ -848,6 +848,7 @@ impl DroneSettings<'_> {
             neighbour_distance: self.planner.neighbour_distance,
             time_step: 1.0 / self.planner.rate,
             max_margin: self.tracking_margin,
+            max_acceleration: robot.max_acceleration,
         }
     }
 

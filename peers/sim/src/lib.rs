@@ -48,7 +48,9 @@ use thiserror::Error;
 use tracing::{debug, info, warn};
 use transport::keys::Keys;
 use transport::messages::{self, Clock, Pose, Sensed, Setpoint};
-use world::{Clearance, CollisionCounter, Collisions, Contact, DroneModel, Percentiles, PoseSensor, World};
+use world::{
+    Clearance, CollisionCounter, Collisions, Contact, DroneModel, Percentiles, PoseSensor, World,
+};
 use zenoh::Session;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
