@@ -28,7 +28,7 @@ pub struct ScaleArgs {
     /// swarm-128).
     #[arg(long, default_value = "configs/scenarios")]
     pub scenarios: PathBuf,
-    /// The swarm sizes to run, comma separated, from 4, 16, 64 and 128.
+    /// The swarm sizes to run, comma separated, from 4, 16, 32, 64 and 128.
     #[arg(long, value_delimiter = ',', default_values_t = [4, 16, 64, 128])]
     pub drones: Vec<usize>,
     /// Runs of every size; the table gives their median and min-max.
@@ -50,10 +50,11 @@ struct Row {
     only: Option<usize>,
 }
 
-/// The sizes BENCHMARKS.md's table "How the cost grows" reports: a team of 4 (the
-/// frontal start of the static sweep), a team of 16, and 64 and 128 drones in teams of
-/// 8 that merge into teams of 16.
-const ROWS: [Row; 4] = [
+/// The sizes of BENCHMARKS.md's table "How the cost grows": a team of 4 (the frontal
+/// start of the static sweep), a team of 16, and 64 and 128 drones in teams of 8 that
+/// merge into teams of 16 (the default sweep); also 32 drones of the same kind, the
+/// size the Zenoh benchmarks run as processes.
+const ROWS: [Row; 5] = [
     Row {
         drones: 4,
         file: "thesis-static.toml",
@@ -62,6 +63,11 @@ const ROWS: [Row; 4] = [
     Row {
         drones: 16,
         file: "thesis-sixteen.toml",
+        only: None,
+    },
+    Row {
+        drones: 32,
+        file: "swarm-32.toml",
         only: None,
     },
     Row {
