@@ -74,10 +74,7 @@ fn swarm_id() -> u32 {
 }
 
 fn tempdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("swarm-netns-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
+    common::tempdir("netns", name)
 }
 
 /// A testbed of three hosts, or `None` (after one line on stderr) where namespaces

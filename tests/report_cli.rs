@@ -1,6 +1,8 @@
 //! `swarm run` writes a report and `swarm report` renders it again: the figures are
 //! well-formed SVG with what they must show, checked against the run's own files.
 
+mod common;
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -23,10 +25,7 @@ fn swarm(args: &[&str], dir: &Path) -> Output {
 }
 
 fn tempdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("swarm-report-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
+    common::tempdir("report", name)
 }
 
 /// A run of the frontal start into a fresh directory.

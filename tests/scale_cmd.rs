@@ -2,6 +2,8 @@
 //! table and the plot it writes, checked against the runs' own `metrics.json`, and its
 //! refusal of bad input.
 
+mod common;
+
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -17,10 +19,7 @@ fn swarm(args: &[&str]) -> Output {
 }
 
 fn tempdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("swarm-scale-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
+    common::tempdir("scale", name)
 }
 
 fn read(path: &Path) -> String {

@@ -31,10 +31,7 @@ fn swarm() -> &'static str {
 }
 
 fn tempdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("swarm-zenoh-e2e-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
+    common::tempdir("zenoh-e2e", name)
 }
 
 fn zenoh_cmd(variant: usize, time_scale: f64, report: &Path) -> Command {

@@ -15,6 +15,15 @@ fn swarm() -> &'static str {
     env!("CARGO_BIN_EXE_swarm")
 }
 
+/// A fresh, empty directory for one test's files: `swarm-<suite>-<name>-<pid>` in the
+/// system's temporary directory (what a run of the same process left there is removed).
+pub fn tempdir(suite: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("swarm-{suite}-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
 /// A peer binary next to `swarm`, or a panic saying how to build it.
 pub fn peer_binary(name: &str) -> PathBuf {
     let dir = Path::new(swarm()).parent().expect("swarm has a directory");
