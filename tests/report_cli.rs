@@ -3,6 +3,8 @@
 
 mod common;
 
+use common::{read, svg_texts as texts};
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -40,10 +42,6 @@ fn frontal_run(name: &str) -> PathBuf {
     dir
 }
 
-fn read(path: &Path) -> String {
-    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
 /// Every agent's trace rows, `(x, y, z)` in time order, from the run's CSV.
 fn trace(dir: &Path) -> BTreeMap<u32, Vec<[f64; 3]>> {
     let file = std::fs::File::open(dir.join(format!("trace-{LABEL}.csv"))).expect("trace");
@@ -73,14 +71,6 @@ fn paths(svg: &str) -> Vec<Vec<(f64, f64)>> {
                 .collect::<Vec<(f64, f64)>>()
         })
         .filter(|p| p.len() > 2)
-        .collect()
-}
-
-fn texts(svg: &str) -> BTreeSet<String> {
-    let doc = roxmltree::Document::parse(svg).expect("well-formed SVG");
-    doc.descendants()
-        .filter(|n| n.has_tag_name("text"))
-        .filter_map(|n| n.text().map(|t| t.trim().to_string()))
         .collect()
 }
 

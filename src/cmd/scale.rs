@@ -573,12 +573,12 @@ fn number(v: f64, decimals: usize, grouped: bool) -> String {
 }
 
 // The plot, in the report crate's style: its font and Tableau colours.
-const FONT: &str = "sans-serif";
-const BLUE_T: RGBColor = RGBColor(31, 119, 180);
-const ORANGE_T: RGBColor = RGBColor(255, 127, 14);
-const GREEN_T: RGBColor = RGBColor(44, 160, 44);
-const RED_T: RGBColor = RGBColor(214, 39, 40);
-const GREY_T: RGBColor = RGBColor(127, 127, 127);
+use report::{FONT, PALETTE};
+const BLUE_T: RGBColor = PALETTE[0];
+const ORANGE_T: RGBColor = PALETTE[1];
+const GREEN_T: RGBColor = PALETTE[2];
+const RED_T: RGBColor = PALETTE[3];
+const GREY_T: RGBColor = PALETTE[7];
 const PANEL_PX: (u32, u32) = (520, 470);
 const TITLE_PX: u32 = 34;
 

@@ -24,6 +24,20 @@ pub fn tempdir(suite: &str, name: &str) -> PathBuf {
     d
 }
 
+/// A file's text, or a panic naming the file.
+pub fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Every text of an SVG, as a reader sees it (panics on a document that is not XML).
+pub fn svg_texts(svg: &str) -> std::collections::BTreeSet<String> {
+    let doc = roxmltree::Document::parse(svg).expect("well-formed SVG");
+    doc.descendants()
+        .filter(|n| n.has_tag_name("text"))
+        .filter_map(|n| n.text().map(|t| t.trim().to_string()))
+        .collect()
+}
+
 /// A peer binary next to `swarm`, or a panic saying how to build it.
 pub fn peer_binary(name: &str) -> PathBuf {
     let dir = Path::new(swarm()).parent().expect("swarm has a directory");

@@ -16,6 +16,9 @@ mod style;
 mod timeline;
 mod views;
 
+/// The font and colours of every figure, for other plots of the project.
+pub use style::{FONT, PALETTE};
+
 use std::path::{Path, PathBuf};
 
 pub use distances::{min_distances, tracking_errors};

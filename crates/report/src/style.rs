@@ -10,7 +10,7 @@ use sim::trace::TraceRow;
 use crate::ReportError;
 
 /// Tableau 10: distinct on screen and in print.
-const PALETTE: [RGBColor; 10] = [
+pub const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
