@@ -9,7 +9,7 @@ use geom::{HPolytope, Vec3, Vec4};
 use nalgebra::DMatrix;
 use regions::gdofcr::{AgentView, Obstacle, RegionComputer, RegionError, RegionParams};
 use regions::goal::preferred_velocity;
-use regions::intersection::relative_intersection_size;
+use regions::intersection::{RelativeSizes, relative_intersection_size};
 use regions::mvie::MvieWorkspace;
 use serde::Serialize;
 use thiserror::Error;
@@ -867,6 +867,7 @@ impl Agent {
             tilde(mine, &mut self.tilde_i);
             let mut entries = Vec::new();
             let mut split = 0u32;
+            let mut sizes = RelativeSizes::new(&self.tilde_i);
             for &j in members.iter().filter(|&&j| j > me) {
                 let Some(theirs) = goal_region(&self.store, k, j) else {
                     continue;
@@ -874,12 +875,7 @@ impl Agent {
                 tilde(theirs, &mut self.tilde_j);
                 // A numerical failure leaves the entry out: the team then has no complete
                 // graph and does not split on it (never a split from a solver failure).
-                let v = match relative_intersection_size(
-                    &self.tilde_i,
-                    &self.tilde_j,
-                    &mut self.scratch,
-                    &mut self.mvie,
-                ) {
+                let v = match sizes.with(&self.tilde_j, &mut self.scratch, &mut self.mvie) {
                     Ok(v) => v,
                     Err(e) => {
                         tracing::debug!(error = %e, "intersection size failed");

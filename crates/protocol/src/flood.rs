@@ -120,15 +120,29 @@ impl Store {
         mut relevant: impl FnMut(&Key, &Item) -> bool,
     ) -> usize {
         let mut marked = 0;
+        // Both the store and the digest are sorted by key: one merge walk finds each
+        // entry's counterpart, instead of a binary search per entry (this runs for
+        // every message received, and the digest holds the whole store).
+        let mut rest = digest;
         for (k, e) in self.entries.iter_mut() {
             if e.resend || e.sent.is_some_and(|s| s >= digest_round) || e.sent.is_none() {
                 // Already due, or in flight, or never sent (then it goes as a delta).
                 continue;
             }
-            let theirs = digest
-                .binary_search_by(|d| d.key.cmp(k))
-                .ok()
-                .map(|i| digest[i].version);
+            // Equality first: neighbours mostly hold the same keys, and it is the
+            // cheaper comparison of the two.
+            let theirs = loop {
+                let Some((d, after)) = rest.split_first() else {
+                    break None;
+                };
+                if d.key == *k {
+                    break Some(d.version);
+                }
+                if d.key > *k {
+                    break None;
+                }
+                rest = after;
+            };
             if theirs.is_none_or(|v| v < e.version) && relevant(k, &e.item) {
                 e.resend = true;
                 marked += 1;
@@ -208,6 +222,59 @@ mod tests {
         assert_eq!(s.mark_missing(&digest, 11, |_, _| true), 1);
         s.take_outgoing(12, 100, |_, _| true, &mut out);
         assert_eq!(out, vec![claim(2, 5)]);
+    }
+
+    #[test]
+    fn the_merge_walk_marks_exactly_what_a_lookup_per_entry_would() {
+        let mut s = Store::default();
+        let n = |agent: u32, version: u64| Item::Neighbours {
+            agent,
+            version,
+            list: vec![],
+        };
+        for a in 0..12 {
+            s.offer(claim(a, 5));
+            s.offer(n(a, 3));
+        }
+        let mut out = Vec::new();
+        s.take_outgoing(10, 100, |_, _| true, &mut out);
+        // Never sent: goes as a delta, not marked.
+        s.offer(claim(20, 5));
+        // The neighbour lacks some keys, holds older versions of others, and keys we
+        // do not hold, interleaved with ours.
+        let mut digest: Vec<DigestEntry> = Vec::new();
+        for a in 0..14u32 {
+            if a % 3 != 0 {
+                digest.push(DigestEntry {
+                    key: claim(a, 5).key(),
+                    version: Version(0, 0),
+                });
+            }
+            digest.push(DigestEntry {
+                key: n(a, 0).key(),
+                version: Version(if a % 4 == 0 { 2 } else { 3 }, 0),
+            });
+        }
+        digest.sort_by_key(|d| d.key);
+        let expected: Vec<Key> = s
+            .items()
+            .filter(|(k, e)| {
+                e.sent.is_some()
+                    && digest
+                        .iter()
+                        .find(|d| d.key == **k)
+                        .is_none_or(|d| d.version < e.version)
+            })
+            .map(|(k, _)| *k)
+            .collect();
+        assert_eq!(expected.len(), 4 + 3, "{expected:?}");
+        assert_eq!(s.mark_missing(&digest, 11, |_, _| true), expected.len());
+        let marked: Vec<Key> = s
+            .items()
+            .filter(|(_, e)| e.resend)
+            .map(|(k, _)| *k)
+            .collect();
+        assert_eq!(marked, expected);
     }
 
     #[test]

@@ -56,16 +56,46 @@ pub fn relative_intersection_size(
     scratch: &mut HPolytope<4>,
     ws: &mut MvieWorkspace<4>,
 ) -> Result<f64, MvieError> {
-    let v_ab = intersection_size(a, b, scratch, ws)?;
-    if v_ab <= 0.0 {
-        return Ok(0.0);
+    RelativeSizes::new(a).with(b, scratch, ws)
+}
+
+/// [`relative_intersection_size`] of one region with several others (an agent's row of
+/// the intersection graph, Alg. 5): the region's own size `V_i`, the same in every
+/// entry, is computed once, when an entry first needs it, instead of once per entry.
+#[derive(Debug, Clone)]
+pub struct RelativeSizes<'a> {
+    a: &'a HPolytope<4>,
+    size_a: Option<Result<f64, MvieError>>,
+}
+
+impl<'a> RelativeSizes<'a> {
+    pub fn new(a: &'a HPolytope<4>) -> Self {
+        Self { a, size_a: None }
     }
-    let v_a = region_size(a, ws)?;
-    let v_b = region_size(b, ws)?;
-    if v_a <= 0.0 || v_b <= 0.0 {
-        return Ok(0.0);
+
+    /// `V_ab / sqrt(V_a V_b)` as [`relative_intersection_size`] gives it, bit for bit
+    /// (the MVIE without warm start depends on its polytope alone).
+    pub fn with(
+        &mut self,
+        b: &HPolytope<4>,
+        scratch: &mut HPolytope<4>,
+        ws: &mut MvieWorkspace<4>,
+    ) -> Result<f64, MvieError> {
+        let v_ab = intersection_size(self.a, b, scratch, ws)?;
+        if v_ab <= 0.0 {
+            return Ok(0.0);
+        }
+        let a = self.a;
+        let v_a = self
+            .size_a
+            .get_or_insert_with(|| region_size(a, ws))
+            .clone()?;
+        let v_b = region_size(b, ws)?;
+        if v_a <= 0.0 || v_b <= 0.0 {
+            return Ok(0.0);
+        }
+        Ok((v_ab / (v_a * v_b).sqrt()).min(1.0))
     }
-    Ok((v_ab / (v_a * v_b).sqrt()).min(1.0))
 }
 
 /// `det C` of the MVIE of `poly`, 0 when it is empty or flat.
@@ -151,6 +181,26 @@ mod tests {
             relative_intersection_size(&a, &far, &mut scratch, &mut ws).unwrap(),
             0.0
         );
+    }
+
+    #[test]
+    fn one_regions_sizes_with_several_others_match_the_pairwise_ones_bit_for_bit() {
+        let mut ws = MvieWorkspace::default();
+        let mut scratch = HPolytope::new();
+        let a = box4([0.0; 4], [2.0, 2.0, 1.5, 3.0]);
+        let others = [
+            box4([1.0, 0.5, -1.0, 0.0], [4.0, 4.0, 4.0, 4.0]),
+            box4([5.0; 4], [6.0; 4]),
+            box4([-1.0, -1.0, 0.25, 0.5], [1.5, 3.0, 1.0, 2.0]),
+            a.clone(),
+        ];
+        let mut sizes = RelativeSizes::new(&a);
+        for b in &others {
+            let pairwise = relative_intersection_size(&a, b, &mut scratch, &mut ws).unwrap();
+            let shared = sizes.with(b, &mut scratch, &mut ws).unwrap();
+            assert_eq!(shared.to_bits(), pairwise.to_bits());
+        }
+        assert!(matches!(sizes.size_a, Some(Ok(v)) if v > 0.0));
     }
 
     #[test]
