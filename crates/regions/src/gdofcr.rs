@@ -331,6 +331,50 @@ pub struct RegionComputer {
     vertex_buf: Vec<Vec4>,
     /// The bounds of the inflation under way (region bounds plus avoidance half-space).
     bounds: HPolytope<4>,
+    /// What `lifted` and `vertices` hold the dilation of, if they are complete: the
+    /// GDOFCR's relaxations, the original region's seeds and the next iteration mostly
+    /// dilate the same obstacles with the same factor again.
+    prepared: Option<Prepared>,
+}
+
+/// The inputs of one [`RegionComputer::prepare_obstacles`], compared bit for bit.
+#[derive(Debug, Default)]
+struct Prepared {
+    obstacles: Vec<Obstacle>,
+    robot: RobotShape,
+    alpha_d: f64,
+    tau: f64,
+}
+
+impl Prepared {
+    fn matches(&self, obstacles: &[Obstacle], params: &RegionParams, alpha_d: f64) -> bool {
+        let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
+        let same_all =
+            |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| same(*x, *y));
+        let same_vecs = |a: &[Vec3], b: &[Vec3]| {
+            a.len() == b.len()
+                && a.iter()
+                    .zip(b)
+                    .all(|(x, y)| same_all(x.as_slice(), y.as_slice()))
+        };
+        same(self.alpha_d, alpha_d)
+            && same(self.tau, params.tau)
+            && same(self.robot.radius, params.robot.radius)
+            && same(self.robot.half_height, params.robot.half_height)
+            && self.obstacles.len() == obstacles.len()
+            && self.obstacles.iter().zip(obstacles).all(|(a, b)| {
+                let (ha, hb) = (a.shape.hpolytope(), b.shape.hpolytope());
+                same_all(a.velocity.as_slice(), b.velocity.as_slice())
+                    && same_vecs(a.shape.vertices(), b.shape.vertices())
+                    && same_all(ha.offsets(), hb.offsets())
+                    && ha.normals().len() == hb.normals().len()
+                    && ha
+                        .normals()
+                        .iter()
+                        .zip(hb.normals())
+                        .all(|(x, y)| same_all(x.as_slice(), y.as_slice()))
+            })
+    }
 }
 
 impl RegionComputer {
@@ -345,6 +389,16 @@ impl RegionComputer {
         params: &RegionParams,
         alpha_d: f64,
     ) -> Result<(), RegionError> {
+        // A pure function of its inputs: the same inputs, bit for bit, leave the same
+        // result in place.
+        if self
+            .prepared
+            .as_ref()
+            .is_some_and(|p| p.matches(obstacles, params, alpha_d))
+        {
+            return Ok(());
+        }
+        let mut inputs = self.prepared.take().unwrap_or_default();
         self.lifted.clear();
         self.vertices.clear();
         for o in obstacles {
@@ -354,6 +408,12 @@ impl RegionComputer {
             self.vertices.push(self.vertex_buf.iter().copied());
             self.lifted.push(lifted);
         }
+        inputs.obstacles.clear();
+        inputs.obstacles.extend_from_slice(obstacles);
+        inputs.robot = params.robot;
+        inputs.alpha_d = alpha_d;
+        inputs.tau = params.tau;
+        self.prepared = Some(inputs);
         Ok(())
     }
 
@@ -726,6 +786,45 @@ mod tests {
     fn assert_seeds_inside(g: &Gdofcr) {
         for s in &g.seeds {
             assert!(g.region.polytope.contains(s, 1e-7), "seed {s:?} outside");
+        }
+    }
+
+    #[test]
+    fn a_reused_computer_gives_what_a_fresh_one_gives_as_the_obstacles_change() {
+        let params = RegionParams::default();
+        let near = [cuboid([5.0, 6.0, 3.0], [7.0, 9.0, 9.0])];
+        // The same box moved by a hair, one moving, and a robot of another size: each
+        // must be dilated anew, not taken from the last call.
+        let nudged = [cuboid([5.0, 6.0, 3.0], [7.0, 9.0 + 1e-12, 9.0])];
+        let moving = [Obstacle {
+            velocity: Vec3::new(0.0, -0.5, 0.0),
+            ..near[0].clone()
+        }];
+        let bigger = RegionParams {
+            robot: RobotShape::new(0.3, 0.1).expect("robot"),
+            ..params.clone()
+        };
+        let cases: [(&[Obstacle], &RegionParams); 5] = [
+            (&near, &params),
+            (&nudged, &params),
+            (&moving, &params),
+            (&near, &bigger),
+            (&near, &params),
+        ];
+        let mut reused = RegionComputer::new();
+        for (obstacles, params) in cases {
+            let v = view([2.0, 8.0, 6.0], [14.0, 8.0, 6.0], obstacles);
+            let fresh = RegionComputer::new().gdofcr(&v, params).unwrap();
+            let again = reused.gdofcr(&v, params).unwrap();
+            assert_eq!(again.region.polytope, fresh.region.polytope);
+            assert_eq!(again.relaxation, fresh.relaxation);
+            let fresh = RegionComputer::new()
+                .original(&v, &Vec3::new(2.0, 8.5, 6.0), params)
+                .unwrap();
+            let again = reused
+                .original(&v, &Vec3::new(2.0, 8.5, 6.0), params)
+                .unwrap();
+            assert_eq!(again.polytope, fresh.polytope);
         }
     }
 
