@@ -87,6 +87,11 @@ enum Command {
         /// suffices for the agents and saves most of a large swarm's traffic.
         #[arg(long, requires = "zenoh", allow_negative_numbers = true)]
         pose_rate: Option<f64>,
+        /// With --zenoh: world, emulator and agents in lockstep instead of real time;
+        /// every instant waits until every process has finished it, so the run decides
+        /// the same whatever the host's load (--time-scale is then not kept).
+        #[arg(long, requires = "zenoh", conflicts_with_all = ["secure", "time_scale"])]
+        lockstep: bool,
     },
     /// The thesis's whole evaluation beside its published tables (5-1 to 5-4, 5-1-2,
     /// 5-2-2), printed and written as Markdown.
@@ -165,6 +170,7 @@ fn main() -> ExitCode {
             pose_rate,
             secure,
             credentials,
+            lockstep,
             ..
         } => cmd::zenoh_run::run(&cmd::zenoh_run::ZenohRunArgs {
             scenario,
@@ -182,6 +188,7 @@ fn main() -> ExitCode {
             radio_latency,
             pose_rate,
             secure: secure.then_some(credentials),
+            lockstep,
         }),
         Command::Run {
             scenario,

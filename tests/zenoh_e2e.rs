@@ -256,6 +256,165 @@ fn frontal_case_over_zenoh_reaches_the_reference_without_collision() {
     );
 }
 
+/// Every drone's true position at each trace sample of a run: the embedded run's trace
+/// (`trace-<label>.csv`) or the world's record of a distributed one.
+type Track = BTreeMap<(u64, u32), [f64; 3]>;
+
+fn embedded_track(dir: &Path, label: &str) -> Track {
+    let text = common::read(&dir.join(format!("trace-{label}.csv")));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
+    let (t, a, x, y, z) = (col("time"), col("agent"), col("x"), col("y"), col("z"));
+    lines
+        .map(|line| {
+            let f: Vec<&str> = line.split(',').collect();
+            let num = |i: usize| f[i].parse::<f64>().expect("number");
+            let key = ((num(t) * 1e3).round() as u64, f[a].parse().expect("agent"));
+            (key, [num(x), num(y), num(z)])
+        })
+        .collect()
+}
+
+fn record_track(dir: &Path, label: &str) -> Track {
+    let record: Value =
+        serde_json::from_str(&common::read(&dir.join(format!("record-{label}.json"))))
+            .expect("record parses");
+    record["samples"]
+        .as_array()
+        .expect("samples")
+        .iter()
+        .map(|s| {
+            let key = (
+                (s["time"].as_f64().unwrap() * 1e3).round() as u64,
+                s["agent"].as_u64().unwrap() as u32,
+            );
+            let p = &s["position"];
+            (key, [0, 1, 2].map(|i| p[i].as_f64().unwrap()))
+        })
+        .collect()
+}
+
+/// Runs variant `variant` of `scenario` embedded, then `runs` times in lockstep, and
+/// checks that every lockstep run flies the embedded run: every drone's position at every
+/// trace sample, and with them the splits, merges, teams and closest bodies.
+fn assert_lockstep_flies_the_embedded_run(scenario: &str, variant: usize, runs: usize) {
+    let name = Path::new(scenario)
+        .file_stem()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned();
+    let dir = tempdir(&format!("lockstep-{name}-embedded"));
+    let out: Output = Command::new(swarm())
+        .current_dir(repo())
+        .args([
+            "run",
+            scenario,
+            "--only",
+            &variant.to_string(),
+            "--no-plots",
+            "--report",
+        ])
+        .arg(&dir)
+        .output()
+        .expect("swarm run");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let e = metrics(&dir)["runs"][0].clone();
+    let label = e["label"].as_str().expect("label").to_string();
+    let track = embedded_track(&dir, &label);
+    assert!(track.len() > 400, "{} trace samples", track.len());
+    let mut tracks = Vec::new();
+    for k in 0..runs {
+        let report = tempdir(&format!("lockstep-{name}-{k}"));
+        peer_binary("swarm-sim");
+        peer_binary("net-emulator");
+        peer_binary("swarm-agent");
+        let mut c = Command::new(swarm());
+        c.current_dir(repo())
+            .args(["run", "--zenoh", scenario, "--only", &variant.to_string()])
+            .args(["--lockstep", "--report"])
+            .arg(&report)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit());
+        let mut guard = Children::default();
+        guard.spawn(&mut c);
+        let m = assert_clean_finish(&mut guard, &report, Duration::from_secs(600));
+        let z = &m["runs"][0];
+        for key in [
+            "success",
+            "collisions",
+            "splits",
+            "merges",
+            "final_teams",
+            "deadlock",
+        ] {
+            assert_eq!(z[key], e[key], "{key}: lockstep {z}\nembedded {e}");
+        }
+        let (cz, ce) = (
+            z["min_clearance_m"]["robot_robot"].as_f64().unwrap(),
+            e["min_clearance_m"]["robot_robot"].as_f64().unwrap(),
+        );
+        assert!(
+            (cz - ce).abs() < 1e-9,
+            "closest bodies: lockstep {cz}, embedded {ce}"
+        );
+        // The time to goal is read off the agents' telemetry (their teams, at the
+        // planner rate), so it may fall one telemetry period later than the embedded
+        // run's own measure.
+        let (tz, te) = (z["time_to_goal_s"].as_f64(), e["time_to_goal_s"].as_f64());
+        assert!(
+            match (tz, te) {
+                (Some(a), Some(b)) => (a - b).abs() <= 0.2 + 1e-9,
+                (a, b) => a.is_none() && b.is_none(),
+            },
+            "time to goal: lockstep {tz:?}, embedded {te:?}"
+        );
+        tracks.push(record_track(&report, &label));
+    }
+    for lockstep in &tracks {
+        assert_eq!(lockstep.len(), track.len(), "samples");
+        for (key, p) in &track {
+            let q = lockstep
+                .get(key)
+                .unwrap_or_else(|| panic!("no sample {key:?}"));
+            let d = (0..3).map(|i| (p[i] - q[i]).abs()).fold(0.0, f64::max);
+            assert!(
+                d < 1e-9,
+                "drone {} at {} ms: embedded {p:?}, lockstep {q:?}",
+                key.1,
+                key.0
+            );
+        }
+    }
+    for other in tracks.iter().skip(1) {
+        assert_eq!(*other, tracks[0], "two lockstep runs flew differently");
+    }
+}
+
+/// In lockstep every instant waits until the world, the emulator and every agent have
+/// finished it, so the processes take the embedded run's decisions at the embedded run's
+/// instants, whatever the host's load: run twice, the frontal case flies the embedded
+/// run's trajectories both times (it splits once and merges once).
+#[test]
+fn the_frontal_case_in_lockstep_flies_the_embedded_run_every_time() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    assert_lockstep_flies_the_embedded_run(SCENARIO, 6, 2);
+}
+
+/// Sixteen agents as processes on two cores: in real time their rounds end in wall
+/// time and they decide differently from the embedded run; in lockstep they fly it
+/// (four splits and four merges).
+#[test]
+fn sixteen_agents_in_lockstep_fly_the_embedded_run() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    assert_lockstep_flies_the_embedded_run("configs/scenarios/sixteen-static.toml", 0, 1);
+}
+
 #[test]
 fn a_radio_latency_that_is_no_duration_is_refused_before_anything_starts() {
     for bad in ["-0.001", "NaN", "inf"] {

@@ -31,6 +31,8 @@ pub struct ZenohRunArgs {
     /// A closed swarm: with credentials from this directory, or from new ones made for
     /// the run (`Some(None)`).
     pub secure: Option<Option<PathBuf>>,
+    /// World, emulator and agents in lockstep instead of real time.
+    pub lockstep: bool,
 }
 
 pub fn run(args: &ZenohRunArgs) -> anyhow::Result<()> {
@@ -64,6 +66,7 @@ pub fn run(args: &ZenohRunArgs) -> anyhow::Result<()> {
         radio_latency: args.radio_latency,
         pose_rate: args.pose_rate,
         credentials,
+        lockstep: args.lockstep,
     };
     options.validate().map_err(with_flag)?;
     let variants = scenario.variants();

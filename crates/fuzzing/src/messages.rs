@@ -6,11 +6,12 @@ use serde::de::DeserializeOwned;
 use swarm_gateway::messages::{GatewayState, MocapPose};
 use swarm_gateway::safety::Emergency;
 use transport::messages::{
-    self, Clock, FaultCommand, Pose, ReferenceUpdate, Sensed, Setpoint, Telemetry,
+    self, Clock, FaultCommand, Pose, ReferenceUpdate, Sensed, Setpoint, StepDone, StepGrant,
+    Telemetry, WindowDone, WindowGrant,
 };
 
 /// The message types, in the order of the selector byte.
-const KINDS: u8 = 10;
+const KINDS: u8 = 14;
 
 /// The first byte picks the message type (modulo the number of types), the rest is the
 /// message as it arrives on its key. What decodes is checked as its receiver checks it,
@@ -51,7 +52,19 @@ pub fn world_message_decodes(data: &[u8]) -> bool {
         8 => round_trip::<MocapPose>(bytes)
             .map(|m| m.is_finite())
             .is_some(),
-        _ => round_trip::<GatewayState>(bytes).is_some(),
+        9 => round_trip::<GatewayState>(bytes).is_some(),
+        // Lockstep's: the world's grant of a step, the emulator's of a window, their
+        // answers.
+        10 => round_trip::<StepGrant>(bytes).map(|g| g.check()).is_some(),
+        11 => round_trip::<StepDone>(bytes).map(|d| d.check()).is_some(),
+        12 => round_trip::<WindowGrant>(bytes)
+            .map(|g| {
+                if g.check().is_ok() {
+                    let _ = g.deliveries_to(0);
+                }
+            })
+            .is_some(),
+        _ => round_trip::<WindowDone>(bytes).map(|d| d.check()).is_some(),
     }
 }
 

@@ -23,7 +23,8 @@ use swarm_gateway::autopilot::codec::Codec;
 use swarm_gateway::messages::{GatewayState, LinkCounters, MocapPose};
 use swarm_gateway::safety::{Emergency, SafetyMode};
 use transport::messages::{
-    self, Clock, FaultCommand, Pose, ReferenceUpdate, Sensed, Setpoint, Telemetry,
+    self, Clock, FaultCommand, Pose, ReferenceUpdate, Sensed, Setpoint, StepDone, StepGrant,
+    Telemetry, WindowDone, WindowGrant,
 };
 
 use crate::gateway::SIGNING_KEY;
@@ -433,6 +434,46 @@ fn world_messages() -> Vec<Seed> {
         seed(w, "emergency-cut", m(7, &Emergency::MotorCut)),
         seed(w, "mocap", m(8, &mocap())),
         seed(w, "gateway-state", m(9, &state)),
+        seed(
+            w,
+            "step-grant",
+            m(
+                10,
+                &StepGrant {
+                    time: 1.0,
+                    until: 1.01,
+                    poses: 404,
+                    sensed: 6,
+                },
+            ),
+        ),
+        seed(w, "step-done", m(11, &StepDone { until: 1.01 })),
+        seed(
+            w,
+            "window-grant",
+            m(
+                12,
+                &WindowGrant {
+                    from: 1.003,
+                    until: 1.005,
+                    poses: 404,
+                    sensed: 6,
+                    deliveries: vec![(0, 17), (1, 20), (3, 2)],
+                },
+            ),
+        ),
+        seed(
+            w,
+            "window-done",
+            m(
+                13,
+                &WindowDone {
+                    until: 1.005,
+                    broadcasts: 31,
+                    next_wake: Some(1.05),
+                },
+            ),
+        ),
     ]
 }
 

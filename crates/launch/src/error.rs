@@ -8,6 +8,13 @@ use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum LaunchError {
+    #[error("lockstep is for open swarms: its sync/ keys are not in the access-control list")]
+    LockstepClosed,
+    #[error(
+        "lockstep needs a positive radio latency: a frame must not arrive in the window it \
+         was sent in"
+    )]
+    LockstepLatency,
     #[error("time scale {0} must be a positive number")]
     TimeScale(f64),
     #[error("radio latency {0} must be a finite number of seconds, at least 0")]

@@ -55,7 +55,14 @@ pub struct Options {
     /// over mutual TLS, under access control, sealing its radio and setpoints; this
     /// peer is the operator.
     pub credentials: Option<PathBuf>,
+    /// World, emulator and agents in lockstep (`transport::lockstep`): the run decides
+    /// the same whatever the host's load, and the time scale is not kept.
+    pub lockstep: bool,
 }
+
+/// Wall seconds per simulated second a lockstep run is allowed before it counts as
+/// hung (it is as fast as its processes, not tied to the wall clock).
+pub const LOCKSTEP_WALL_PER_SIM_S: f64 = 100.0;
 
 impl Options {
     /// Checks the numbers and that the Zenoh configuration exists.
@@ -75,6 +82,12 @@ impl Options {
         }
         if !self.zenoh_config.is_file() {
             return Err(LaunchError::ZenohConfig(self.zenoh_config.clone()));
+        }
+        if self.lockstep && self.credentials.is_some() {
+            return Err(LaunchError::LockstepClosed);
+        }
+        if self.lockstep && self.radio_latency.is_some_and(|s| s <= 0.0) {
+            return Err(LaunchError::LockstepLatency);
         }
         Ok(())
     }
@@ -275,6 +288,9 @@ impl<'a> Launcher<'a> {
         if let Some(r) = self.options.pose_rate {
             world.args(["--pose-rate", &r.to_string()]);
         }
+        if self.options.lockstep {
+            world.arg("--lockstep");
+        }
         let pid = children.spawn("world", &mut world)?;
         pids.insert("world".to_string(), pid);
         Ok(())
@@ -371,7 +387,11 @@ impl<'a> Launcher<'a> {
         self.start_agents(setup, children, pids)?;
         self.write_processes(setup, pids)?;
 
-        let sim_wall = self.scenario.duration / self.options.time_scale;
+        let sim_wall = if self.options.lockstep {
+            self.scenario.duration * LOCKSTEP_WALL_PER_SIM_S
+        } else {
+            self.scenario.duration / self.options.time_scale
+        };
         let allowed = STARTUP + Duration::from_secs_f64(sim_wall * 2.0 + 30.0);
         let deadline = tokio::time::sleep(allowed);
         let mut collected = Collected::default();
@@ -463,6 +483,9 @@ impl<'a> Launcher<'a> {
         if let Some(s) = self.options.radio_latency {
             emulator.args(["--radio-latency", &s.to_string()]);
         }
+        if self.options.lockstep {
+            emulator.arg("--lockstep");
+        }
         let pid = children.spawn("emulator", &mut emulator)?;
         pids.insert("emulator".to_string(), pid);
         Ok(())
@@ -483,6 +506,9 @@ impl<'a> Launcher<'a> {
                 .args(["--id", &id.to_string()])
                 .args(["--emulated", "--connect", &setup.endpoint])
                 .env("RUST_LOG", &rust_log);
+            if self.options.lockstep {
+                agent.args(["--clock", "lockstep"]);
+            }
             let pid = children.spawn(&name, &mut agent)?;
             pids.insert(name, pid);
         }
@@ -672,6 +698,7 @@ mod tests {
             time_scale: 1.0,
             radio_latency: Some(0.0),
             pose_rate: None,
+            lockstep: false,
             credentials: None,
         }
     }

@@ -30,7 +30,8 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::sample::Sample;
 
 use crate::keys::Keys;
-use crate::messages::{self, Clock};
+use crate::lockstep::AgentWindows;
+use crate::messages::{self, Clock, WindowDone};
 use crate::shell::{DriverStats, Publication, RadioMode, Seals, Shell};
 
 /// Where the shared time comes from.
@@ -41,6 +42,9 @@ pub enum ClockSource {
     /// System time (synchronised by the platform), as seconds since the swarm's epoch
     /// (whole Unix seconds, the same on every drone).
     System { epoch_unix_s: u64 },
+    /// The emulator's windows of shared time, in lockstep with the world and every other
+    /// agent ([`crate::lockstep`]); emulated radio only.
+    Lockstep,
 }
 
 /// How the driver runs.
@@ -63,7 +67,9 @@ impl DriverConfig {
         range_filter: bool,
     ) -> Self {
         let mut onboard = OnboardConfig::new(setup.planner, setup.planner_rate, setup.slow_radius);
-        if matches!(clock, ClockSource::System { .. }) {
+        // On the system clock a step does not wait for poses (motion capture streams
+        // them); in lockstep every pose of an instant is handed over at once.
+        if matches!(clock, ClockSource::System { .. } | ClockSource::Lockstep) {
             onboard.pose_wait = 0.0;
         }
         if radio == RadioMode::Direct && range_filter {
@@ -100,7 +106,13 @@ pub enum DriverError {
     },
     #[error("the subscription to {0} closed")]
     SubscriptionClosed(String),
+    #[error("lockstep needs the emulated radio: the real radio keeps no shared windows")]
+    LockstepDirect,
 }
+
+/// Wall time a granted lockstep window waits for the samples it counts before it runs
+/// with what is in (less than the emulator's stall, so that the swarm goes on).
+const LOCKSTEP_WAIT: Duration = Duration::from_secs(5);
 
 /// Ticks in a row at one wake-up of the loop, at most.
 const MAX_TICKS_PER_WAKE: usize = 4096;
@@ -163,6 +175,9 @@ impl Driver {
         session: &Session,
         shutdown: impl Future<Output = ()>,
     ) -> Result<DriverStats, DriverError> {
+        if self.config.clock == ClockSource::Lockstep {
+            return self.run_lockstep(session, shutdown).await;
+        }
         let id = self.shell.id();
         let mut clock = ClockState::new(self.config.clock);
         if let ClockSource::System { epoch_unix_s } = self.config.clock {
@@ -184,7 +199,9 @@ impl Driver {
         let sensed_sub = subscribe(session, keys.sensed(id)).await?;
         let ref_sub = subscribe(session, keys.reference_all()).await?;
         let clock_sub = match self.config.clock {
-            ClockSource::World => Some(subscribe(session, keys.clock()).await?),
+            ClockSource::World | ClockSource::Lockstep => {
+                Some(subscribe(session, keys.clock()).await?)
+            }
             ClockSource::System { .. } => None,
         };
         let io = Io {
@@ -260,6 +277,125 @@ impl Driver {
     }
 }
 
+impl Driver {
+    /// The driver in lockstep ([`crate::lockstep`]): inputs are held until the
+    /// emulator grants a window and everything of it is in; the window then runs at once
+    /// and its publications go out, each radio frame stamped with its time, before the
+    /// answer on `sync/<id>/done`.
+    async fn run_lockstep(
+        mut self,
+        session: &Session,
+        shutdown: impl Future<Output = ()>,
+    ) -> Result<DriverStats, DriverError> {
+        if self.config.radio != RadioMode::Emulated {
+            return Err(DriverError::LockstepDirect);
+        }
+        let id = self.shell.id();
+        let keys = self.config.keys.clone();
+        let radio_sub = subscribe(session, keys.radio_in(id)).await?;
+        let pose_sub = subscribe(session, keys.pose_all()).await?;
+        let sensed_sub = subscribe(session, keys.sensed(id)).await?;
+        let ref_sub = subscribe(session, keys.reference_all()).await?;
+        let grant_sub = subscribe(session, keys.sync_window()).await?;
+        // Nothing of lockstep may be lost: a window waits for every sample it counts.
+        let io = Io {
+            radio_out: publish_blocking(session, keys.radio_out(id)).await?,
+            setpoint: publish_blocking(session, keys.setpoint(id)).await?,
+            telemetry: publish(session, keys.telemetry(id), false).await?,
+        };
+        let done = publish_blocking(session, keys.sync_done(id)).await?;
+        let alive_key = keys.alive(id);
+        let token = session
+            .liveliness()
+            .declare_token(alive_key.clone())
+            .await
+            .map_err(|source| DriverError::Declare {
+                what: "liveliness token",
+                key: alive_key.clone(),
+                source,
+            })?;
+        info!(clock = ?self.config.clock, "agent running in lockstep");
+
+        let shell = &mut self.shell;
+        shell.record_wakes();
+        let mut windows = AgentWindows::new(id, keys.radio_in(id));
+        let mut out = Vec::new();
+        let mut broadcasts: u64 = 0;
+        let mut pending_since: Option<Instant> = None;
+        tokio::pin!(shutdown);
+        let result = loop {
+            let give_up = pending_since.map(|at| at + LOCKSTEP_WAIT);
+            tokio::select! {
+                biased;
+                () = &mut shutdown => break Ok(()),
+                () = sleep_until_opt(give_up) => {
+                    warn!(shortfall = ?windows.shortfall(), "lockstep: running a window without all its samples (have, granted: poses, sensed, deliveries)");
+                    shell.drop_input("lockstep", "incomplete_window");
+                    windows.force();
+                }
+                s = grant_sub.recv_async() => match s {
+                    Ok(s) => {
+                        if let Err(e) = windows.on_grant(&s.payload().to_bytes()) {
+                            shell.drop_input("sync", e.reason());
+                        }
+                    }
+                    Err(_) => break Err(DriverError::SubscriptionClosed(keys.sync_window())),
+                },
+                s = radio_sub.recv_async() => match s {
+                    Ok(s) => {
+                        let time = s.attachment().and_then(|a| messages::time_of_attachment(&a.to_bytes()));
+                        if !windows.on_delivery(time, s.payload().to_bytes().into_owned()) {
+                            shell.drop_input("radio", "no_time");
+                        }
+                    }
+                    Err(_) => break Err(DriverError::SubscriptionClosed(keys.radio_in(id))),
+                },
+                s = pose_sub.recv_async() => match s {
+                    Ok(s) => windows.on_pose(s.key_expr().as_str(), s.payload().to_bytes().into_owned()),
+                    Err(_) => break Err(DriverError::SubscriptionClosed(keys.pose_all())),
+                },
+                s = sensed_sub.recv_async() => match s {
+                    Ok(s) => windows.on_sensed(s.payload().to_bytes().into_owned()),
+                    Err(_) => break Err(DriverError::SubscriptionClosed(keys.sensed(id))),
+                },
+                s = ref_sub.recv_async() => match s {
+                    Ok(s) => windows.on_reference(s.key_expr().as_str(), s.payload().to_bytes().into_owned()),
+                    Err(_) => break Err(DriverError::SubscriptionClosed(keys.reference_all())),
+                },
+            }
+            let Some(run) = windows.run_window(shell, &mut out) else {
+                if windows.pending() {
+                    pending_since.get_or_insert_with(Instant::now);
+                }
+                continue;
+            };
+            pending_since = None;
+            for (publication, at) in out.drain(..) {
+                if io.put_stamped(publication, at, shell).await {
+                    broadcasts += 1;
+                }
+            }
+            let answer = WindowDone {
+                until: run.until,
+                broadcasts,
+                next_wake: run.next_wake,
+            };
+            if let Err(e) = done.put(messages::encode(&answer)).await {
+                shell.publish_failed();
+                warn!(error = %e, "publishing the end of a window");
+            }
+            publish_stats(&self.shared, shell);
+        };
+        if let Err(e) = token.undeclare().await {
+            debug!(error = %e, "withdrawing the liveliness token");
+        }
+        publish_stats(&self.shared, shell);
+        let stats = shell.stats().clone();
+        info!(?stats, "agent stopped");
+        result.map(|()| stats)
+    }
+}
+
 fn publish_stats(shared: &Mutex<DriverStats>, shell: &mut Shell) {
     let stats = shell.stats();
     // A poisoned lock only means a reader panicked; the counters are still valid.
@@ -308,6 +444,32 @@ async fn publish(
         })
 }
 
+/// Sleeps until `at`; never completes without it.
+async fn sleep_until_opt(at: Option<Instant>) {
+    match at {
+        Some(at) => tokio::time::sleep_until(at.into()).await,
+        None => std::future::pending().await,
+    }
+}
+
+/// An express publisher that waits for room instead of dropping under congestion
+/// (lockstep counts every sample).
+async fn publish_blocking(
+    session: &Session,
+    key: String,
+) -> Result<Publisher<'static>, DriverError> {
+    session
+        .declare_publisher(key.clone())
+        .express(true)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .map_err(|source| DriverError::Declare {
+            what: "publisher",
+            key,
+            source,
+        })
+}
+
 /// The next sample of an optional subscription; never completes without one.
 async fn recv_opt(sub: Option<&Subscriber<FifoChannelHandler<Sample>>>) -> Result<Sample, ()> {
     match sub {
@@ -323,6 +485,37 @@ struct Io {
 }
 
 impl Io {
+    /// Puts one publication made at shared time `at`, a radio frame with `at` attached;
+    /// true if it was a radio frame that went out.
+    async fn put_stamped(&self, publication: Publication, at: Time, shell: &mut Shell) -> bool {
+        let result = match publication {
+            Publication::Radio(b) => {
+                let sent = self
+                    .radio_out
+                    .put(b)
+                    .attachment(messages::time_attachment(at).to_vec())
+                    .await;
+                if let Err(e) = &sent {
+                    warn!(error = %e, "publishing a radio message");
+                }
+                return match sent {
+                    Ok(()) => true,
+                    Err(_) => {
+                        shell.publish_failed();
+                        false
+                    }
+                };
+            }
+            Publication::Setpoint(b) => self.setpoint.put(b).await,
+            Publication::Telemetry(b) => self.telemetry.put(b).await,
+        };
+        if let Err(e) = result {
+            shell.publish_failed();
+            warn!(error = %e, "publishing a setpoint or telemetry");
+        }
+        false
+    }
+
     /// Puts everything in `outbox`, in order, and leaves it empty.
     async fn put_all(&self, outbox: &mut Vec<Publication>, shell: &mut Shell) {
         for publication in outbox.drain(..) {
@@ -361,7 +554,7 @@ impl ClockState {
     fn now(&mut self) -> Option<Time> {
         let t = match self.source {
             ClockSource::System { epoch_unix_s } => swarm_time(unix_ns(), epoch_unix_s),
-            ClockSource::World => {
+            ClockSource::World | ClockSource::Lockstep => {
                 let (clock, at) = self.anchor?;
                 clock.time + clock.scale * at.elapsed().as_secs_f64()
             }

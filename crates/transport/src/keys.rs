@@ -17,6 +17,10 @@
 //! | `mocap/<agent>` | motion capture | gateway's `MocapPose` | the drone's measured pose and attitude |
 //! | `emulator/fault` | emulator (queryable) | [`FaultCommand`](crate::messages::FaultCommand) | live fault injection |
 //! | `emulator/counters` | emulator (queryable) | JSON | the fate of every message so far |
+//! | `sync/step` | sim, in lockstep | [`StepGrant`](crate::messages::StepGrant) | the emulator may run one motion step |
+//! | `sync/stepped` | emulator, in lockstep | [`StepDone`](crate::messages::StepDone) | every window of the step has run |
+//! | `sync/window` | emulator, in lockstep | [`WindowGrant`](crate::messages::WindowGrant) | every agent may run one window of time |
+//! | `sync/<agent>/done` | agent, in lockstep | [`WindowDone`](crate::messages::WindowDone) | the agent has run its window |
 //!
 //! Agents are numbered by their `protocol::AgentId`.
 
@@ -141,6 +145,30 @@ impl Keys {
         format!("{}/emulator/counters", self.prefix)
     }
 
+    /// Lockstep: the world's grant of a motion step to the emulator.
+    pub fn sync_step(&self) -> String {
+        format!("{}/sync/step", self.prefix)
+    }
+
+    /// Lockstep: the emulator has run the granted step.
+    pub fn sync_step_done(&self) -> String {
+        format!("{}/sync/stepped", self.prefix)
+    }
+
+    /// Lockstep: the emulator's grant of a window of time to every agent.
+    pub fn sync_window(&self) -> String {
+        format!("{}/sync/window", self.prefix)
+    }
+
+    /// Lockstep: one agent has run its window.
+    pub fn sync_done(&self, agent: AgentId) -> String {
+        format!("{}/sync/{agent}/done", self.prefix)
+    }
+
+    pub fn sync_done_all(&self) -> String {
+        format!("{}/sync/*/done", self.prefix)
+    }
+
     /// The agent id in a key of the form `<prefix>/<kind>/<agent>/...` or
     /// `<prefix>/world/<kind>/<agent>`, e.g. of a `radio/*/out` sample.
     pub fn agent_of(&self, key: &str) -> Option<AgentId> {
@@ -181,6 +209,8 @@ mod tests {
         assert_eq!(k.agent_of(&k.emergency(4)), Some(4));
         assert_eq!(k.agent_of(&k.gateway_state(4)), Some(4));
         assert_eq!(k.agent_of(&k.emergency_all()), None);
+        assert_eq!(k.agent_of(&k.sync_done(11)), Some(11));
+        assert_eq!(k.agent_of(&k.sync_step_done()), None);
         assert_eq!(k.agent_of("swarm/8/radio/1/out"), None);
         assert_eq!(k.agent_of("swarm/7/radio/x/out"), None);
     }

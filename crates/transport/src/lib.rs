@@ -7,13 +7,14 @@
 //! the JSON5 configurations in `configs/zenoh/` with command-line endpoint overrides
 //! ([`session`]), the [`shell`] that turns samples into inputs of one drone's sans-IO
 //! `onboard` core and its outputs into publications, and the async [`driver`] that
-//! runs that shell on tokio.
+//! runs that shell on tokio, in real time or in [`lockstep`] with the world.
 //!
 //! It does not decide anything about the method: the agent does. It does not model the
 //! radio: in emulated mode the `net-emulator` peer does, on hardware the real radio.
 
 pub mod driver;
 pub mod keys;
+pub mod lockstep;
 pub mod messages;
 pub mod seals;
 pub mod session;

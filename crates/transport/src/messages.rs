@@ -63,6 +63,45 @@ pub enum FaultCommand {
     Restart { agent: AgentId },
 }
 
+/// Lockstep (crate `lockstep`): the world grants the emulator one motion step, once the
+/// step's `poses` (pose samples published so far, in all) and `sensed` (sensed samples
+/// published to each drone so far) are out.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepGrant {
+    pub time: Time,
+    pub until: Time,
+    pub poses: u64,
+    pub sensed: u64,
+}
+
+/// Lockstep: the emulator has run every window of the step up to `until`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepDone {
+    pub until: Time,
+}
+
+/// Lockstep: the emulator grants every agent the window `[from, until)` of shared time,
+/// once it has published the window's deliveries. An agent runs it when it holds the
+/// step's world samples (`poses`, `sensed`, as in [`StepGrant`]) and its `deliveries`
+/// (how many `radio/<id>/in` samples it has been sent so far, per agent).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WindowGrant {
+    pub from: Time,
+    pub until: Time,
+    pub poses: u64,
+    pub sensed: u64,
+    pub deliveries: Vec<(AgentId, u64)>,
+}
+
+/// Lockstep: an agent has run its window up to `until`, having published `broadcasts`
+/// on `radio/<id>/out` so far; its next requested wake-up, if any.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WindowDone {
+    pub until: Time,
+    pub broadcasts: u64,
+    pub next_wake: Option<Time>,
+}
+
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum MessageError {
     #[error("message of {0} bytes exceeds the limit")]
@@ -139,6 +178,63 @@ impl Clock {
     }
 }
 
+/// The shared-clock time of a radio frame in lockstep, as its sample's attachment: when
+/// the agent sent it (`radio/<id>/out`) or when the emulated radio delivers it
+/// (`radio/<id>/in`).
+pub fn time_attachment(t: Time) -> [u8; 8] {
+    t.to_le_bytes()
+}
+
+/// The time of [`time_attachment`]; none if the bytes are not one finite time.
+pub fn time_of_attachment(bytes: &[u8]) -> Option<Time> {
+    let t = Time::from_le_bytes(bytes.try_into().ok()?);
+    t.is_finite().then_some(t)
+}
+
+fn window(from: Time, until: Time) -> Result<(), MessageError> {
+    if from.is_finite() && until.is_finite() && from <= until {
+        Ok(())
+    } else {
+        Err(onboard::NonFinite("lockstep window").into())
+    }
+}
+
+impl StepGrant {
+    pub fn check(&self) -> Result<(), MessageError> {
+        window(self.time, self.until)
+    }
+}
+
+impl StepDone {
+    pub fn check(&self) -> Result<(), MessageError> {
+        window(self.until, self.until)
+    }
+}
+
+impl WindowGrant {
+    pub fn check(&self) -> Result<(), MessageError> {
+        window(self.from, self.until)
+    }
+
+    /// How many deliveries `agent` has been sent so far (0 if it is not listed).
+    pub fn deliveries_to(&self, agent: AgentId) -> u64 {
+        self.deliveries
+            .iter()
+            .find(|(a, _)| *a == agent)
+            .map_or(0, |(_, n)| *n)
+    }
+}
+
+impl WindowDone {
+    pub fn check(&self) -> Result<(), MessageError> {
+        window(self.until, self.until)?;
+        match self.next_wake {
+            Some(t) if !t.is_finite() => Err(onboard::NonFinite("next wake-up").into()),
+            _ => Ok(()),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -210,6 +306,40 @@ mod tests {
         }
     }
 
+    #[test]
+    fn lockstep_messages_round_trip_and_reject_bad_windows() {
+        let grant = WindowGrant {
+            from: 1.0,
+            until: 1.002,
+            poses: 40,
+            sensed: 2,
+            deliveries: vec![(0, 3), (5, 7)],
+        };
+        assert_eq!(decode::<WindowGrant>(&encode(&grant)), Ok(grant.clone()));
+        assert_eq!(grant.deliveries_to(5), 7);
+        assert_eq!(grant.deliveries_to(1), 0);
+        assert!(grant.check().is_ok());
+        let backwards = WindowGrant {
+            until: 0.5,
+            ..grant.clone()
+        };
+        assert!(backwards.check().is_err());
+        let done = WindowDone {
+            until: 1.0,
+            broadcasts: 4,
+            next_wake: Some(f64::INFINITY),
+        };
+        assert!(
+            decode::<WindowDone>(&encode(&done))
+                .unwrap()
+                .check()
+                .is_err()
+        );
+        assert_eq!(time_of_attachment(&time_attachment(2.25)), Some(2.25));
+        assert_eq!(time_of_attachment(&time_attachment(f64::NAN)), None);
+        assert_eq!(time_of_attachment(&[1, 2, 3]), None);
+    }
+
     proptest! {
         #[test]
         fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
@@ -220,6 +350,10 @@ mod tests {
             let _ = decode::<FaultCommand>(&bytes);
             let _ = decode::<Clock>(&bytes);
             let _ = decode::<ReferenceUpdate>(&bytes);
+            let _ = decode::<StepGrant>(&bytes);
+            let _ = decode::<WindowGrant>(&bytes);
+            let _ = decode::<WindowDone>(&bytes);
+            let _ = time_of_attachment(&bytes);
         }
     }
 }

@@ -14,7 +14,8 @@
 //! sender's rate) and the envelope inside names the sender that signed it. Everything
 //! refused is counted as `radio/<reason>`.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::cmp::{Ordering, Reverse};
+use std::collections::{BTreeMap, BTreeSet, BinaryHeap};
 
 use geom::{ConvexPolytope3, Vec3};
 use onboard::{Input, Onboard, Output, Stopwatch, WallStopwatch};
@@ -88,8 +89,36 @@ pub struct Shell<S: Stopwatch = WallStopwatch> {
     dropped: BTreeMap<String, u64>,
     stats: DriverStats,
     shapes: Vec<ConvexPolytope3>,
+    /// Scratch: the poses handed over at once.
+    poses: Vec<(AgentId, Pose)>,
     outbox: Vec<Publication>,
     seals: Option<Seals>,
+    /// The core's requested wake-ups, for a shell that ticks them one by one in time
+    /// order as the embedded simulation does ([`Shell::record_wakes`]).
+    wakes: Option<WakeQueue>,
+}
+
+/// Requested wake-ups, earliest first, equal times in request order.
+#[derive(Debug, Default)]
+struct WakeQueue {
+    heap: BinaryHeap<Reverse<(WakeTime, u64)>>,
+    seq: u64,
+}
+
+/// A wake-up time ordered totally (the core asks only for finite times).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct WakeTime(Time);
+
+impl Eq for WakeTime {}
+impl PartialOrd for WakeTime {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for WakeTime {
+    fn cmp(&self, other: &Self) -> Ordering {
+        self.0.total_cmp(&other.0)
+    }
 }
 
 impl<S: Stopwatch> Shell<S> {
@@ -101,9 +130,33 @@ impl<S: Stopwatch> Shell<S> {
             dropped: BTreeMap::new(),
             stats: DriverStats::default(),
             shapes: Vec::new(),
+            poses: Vec::new(),
             outbox: Vec::new(),
             seals: None,
+            wakes: None,
         }
+    }
+
+    /// Keeps the core's requested wake-ups from now on, for [`Shell::next_wake`] and
+    /// [`Shell::tick_next_wake`] (an event-driven shell; a real-time one sleeps until
+    /// [`Shell::poll_timeout`] instead).
+    pub fn record_wakes(&mut self) {
+        self.wakes.get_or_insert_with(WakeQueue::default);
+    }
+
+    /// The earliest recorded wake-up.
+    pub fn next_wake(&self) -> Option<Time> {
+        let w = self.wakes.as_ref()?;
+        w.heap.peek().map(|Reverse((t, _))| t.0)
+    }
+
+    /// Ticks the core for the earliest recorded wake-up, at its time or `not_before`
+    /// if that is later; returns the time ticked, none if there was none.
+    pub fn tick_next_wake(&mut self, not_before: Time) -> Option<Time> {
+        let Reverse((at, _)) = self.wakes.as_mut()?.heap.pop()?;
+        let now = at.0.max(not_before);
+        self.on_tick(now);
+        Some(now)
     }
 
     /// Seals what the drone sends and opens what it receives (module doc).
@@ -198,26 +251,44 @@ impl<S: Stopwatch> Shell<S> {
 
     /// A sample on `world/pose/*`.
     pub fn on_pose(&mut self, key: &str, payload: &[u8], now: Option<Time>) {
-        let Some(agent) = self.keys.agent_of(key) else {
-            return self.drop_input("pose", "bad_key");
-        };
-        let pose = match messages::decode::<Pose>(payload)
-            .and_then(|p| p.check().map(|()| p).map_err(MessageError::from))
-        {
-            Ok(p) => p,
-            Err(e) => return self.drop_message("pose", &e),
-        };
-        let Some(now) = now else {
-            return self.drop_input("pose", "no_clock");
-        };
-        if agent != self.id() {
-            self.stats.neighbours_seen.insert(agent);
+        self.on_poses([(key, payload)], now);
+    }
+
+    /// Samples on `world/pose/*` handed to the core at once, as one instant's poses (a
+    /// planner step due then sees all of them, as in the embedded simulation).
+    pub fn on_poses<'k>(
+        &mut self,
+        samples: impl IntoIterator<Item = (&'k str, &'k [u8])>,
+        now: Option<Time>,
+    ) {
+        let mut poses = std::mem::take(&mut self.poses);
+        poses.clear();
+        for (key, payload) in samples {
+            let Some(agent) = self.keys.agent_of(key) else {
+                self.drop_input("pose", "bad_key");
+                continue;
+            };
+            match messages::decode::<Pose>(payload)
+                .and_then(|p| p.check().map(|()| p).map_err(MessageError::from))
+            {
+                Ok(p) => poses.push((agent, p)),
+                Err(e) => self.drop_message("pose", &e),
+            }
         }
-        self.core.handle(Input::Poses {
-            now,
-            poses: &[(agent, pose)],
-        });
-        self.drain(now);
+        if !poses.is_empty() {
+            match now {
+                None => self.drop_input("pose", "no_clock"),
+                Some(now) => {
+                    let me = self.id();
+                    self.stats
+                        .neighbours_seen
+                        .extend(poses.iter().map(|(a, _)| *a).filter(|a| *a != me));
+                    self.core.handle(Input::Poses { now, poses: &poses });
+                    self.drain(now);
+                }
+            }
+        }
+        self.poses = poses;
     }
 
     /// A sample on `world/sensed/<id>`.
@@ -329,9 +400,15 @@ impl<S: Stopwatch> Shell<S> {
                     Event::Dropped { .. } | Event::Avoidance { .. } => trace!(?event, "event"),
                     _ => info!(?event, "event"),
                 },
-                // A real-time shell sleeps until `poll_timeout`; telemetry carries the
-                // compute time.
-                Output::WakeAt(_) | Output::Iteration { .. } => {}
+                Output::WakeAt(at) => {
+                    // A real-time shell sleeps until `poll_timeout` instead.
+                    if let Some(w) = &mut self.wakes {
+                        w.seq += 1;
+                        w.heap.push(Reverse((WakeTime(at), w.seq)));
+                    }
+                }
+                // Telemetry carries the compute time.
+                Output::Iteration { .. } => {}
             }
         }
     }

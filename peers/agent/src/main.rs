@@ -50,7 +50,8 @@ struct Args {
     /// Receive every other agent's `radio/*/out` directly (hardware, no emulator).
     #[arg(long)]
     direct: bool,
-    /// Where time comes from: the simulator's `world/clock`, or system time (hardware).
+    /// Where time comes from: the simulator's `world/clock`, system time (hardware), or
+    /// the emulator's windows in lockstep with the world (`swarm run --zenoh --lockstep`).
     #[arg(long, value_enum, default_value_t = ClockArg::World)]
     clock: ClockArg,
     /// The swarm's epoch for `--clock system`: whole Unix seconds, the same on every drone
@@ -83,6 +84,7 @@ struct Args {
 enum ClockArg {
     World,
     System,
+    Lockstep,
 }
 
 #[tokio::main(flavor = "multi_thread")]
@@ -124,6 +126,7 @@ async fn main() -> Result<()> {
     };
     let clock = match args.clock {
         ClockArg::World => ClockSource::World,
+        ClockArg::Lockstep => ClockSource::Lockstep,
         ClockArg::System => ClockSource::System {
             epoch_unix_s: args.epoch.or(file_epoch).context(
                 "--clock system needs the swarm's epoch: --epoch UNIX_SECONDS or the agent \

@@ -27,6 +27,14 @@
 //! so a rogue publisher changes nothing. Malformed poses, clocks and queries are counted
 //! and dropped likewise.
 
+//!
+//! # Lockstep
+//!
+//! With `--lockstep` the relay is the clock of the agents instead: it runs each motion
+//! step the world grants as windows of shared time ([`lockstep`], `transport::lockstep`),
+//! so that a run decides the same whatever the host's load.
+
+pub mod lockstep;
 mod relay;
 
 pub use relay::{

@@ -46,6 +46,11 @@ struct Cli {
     /// 0 to measure the relay's own delay.
     #[arg(long, allow_negative_numbers = true)]
     radio_latency: Option<f64>,
+    /// Be the agents' clock in lockstep with the world (`swarm-sim --lockstep`, agents on
+    /// `--clock lockstep`): windows of shared time no longer than the radio's smallest
+    /// latency, which must be positive.
+    #[arg(long)]
+    lockstep: bool,
 }
 
 #[tokio::main(flavor = "multi_thread")]
@@ -91,8 +96,29 @@ async fn main() -> anyhow::Result<()> {
             .clone()
             .map(|dir| (dir, access::Identity::Emulator)),
     };
+    if cli.lockstep {
+        anyhow::ensure!(
+            relay.min_latency() > 0.0,
+            "--lockstep needs a radio latency with a positive smallest value (radio.latency \
+             fixed, or uniform with lo > 0): a frame must not arrive in the window it was \
+             sent in"
+        );
+        anyhow::ensure!(
+            cli.credentials.is_none(),
+            "--lockstep is for open swarms: its sync/ keys are not in the access-control list"
+        );
+    }
     let session = transport::session::open(&cli.zenoh_config, &overrides).await?;
-    let report = relay.run(&session, transport::shutdown_signal()).await?;
+    let report = if cli.lockstep {
+        let agents = scenario.agents.iter().map(|a| a.id).collect();
+        let (report, lockstep) = relay
+            .run_lockstep(&session, agents, transport::shutdown_signal())
+            .await?;
+        eprintln!("{}", serde_json::to_string_pretty(&lockstep)?);
+        report
+    } else {
+        relay.run(&session, transport::shutdown_signal()).await?
+    };
     session
         .close()
         .await

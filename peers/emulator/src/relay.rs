@@ -164,6 +164,10 @@ pub struct Relay {
     limiter: seal::RateLimiter,
     /// In a closed swarm, opens every broadcast before it goes on the air.
     opener: Option<seal::Opener>,
+    /// In lockstep, the time of the motion step whose poses place every broadcast (as
+    /// the embedded simulation takes the positions at the step's start); otherwise the
+    /// poses are extrapolated to the broadcast's time.
+    positions_at: Option<f64>,
 }
 
 impl Relay {
@@ -179,6 +183,7 @@ impl Relay {
             scratch: Vec::new(),
             limiter: seal::RateLimiter::new(seal::RateLimit::default()),
             opener: None,
+            positions_at: None,
         })
     }
 
@@ -285,7 +290,7 @@ impl Relay {
         self.scratch.extend(
             self.poses
                 .iter()
-                .map(|(&id, pose)| (id, pose.position_at(now))),
+                .map(|(&id, pose)| (id, pose.position_at(self.positions_at.unwrap_or(now)))),
         );
         self.radio.broadcast(now, agent, bytes, &self.scratch);
         self.counters.relayed += 1;
@@ -315,6 +320,28 @@ impl Relay {
     /// The next delivery due at or before `now`.
     pub fn poll_delivery(&mut self, now: f64) -> Option<Delivery> {
         self.radio.poll_delivery(now)
+    }
+
+    /// When the next delivery is due (shared time).
+    pub fn next_delivery_time(&self) -> Option<f64> {
+        self.radio.next_delivery_time()
+    }
+
+    /// The smallest latency the radio can draw now (s): the lookahead of lockstep.
+    pub fn min_latency(&self) -> f64 {
+        match *self.radio.latency() {
+            net_emulator::Latency::Fixed { s } => s,
+            net_emulator::Latency::Uniform { lo, .. } => lo,
+            net_emulator::Latency::Normal { .. } => 0.0,
+        }
+    }
+
+    /// Lockstep: the shared time is `t`, set rather than read off a clock; broadcasts
+    /// are placed by the poses of the motion step at `step` (none: extrapolated).
+    pub(crate) fn set_lockstep_time(&mut self, t: f64, step: Option<f64>) {
+        self.time.anchor = None;
+        self.time.last = self.time.last.max(t);
+        self.positions_at = step;
     }
 
     /// When the next delivery (or timeline fault) is due, in wall time.
@@ -430,24 +457,35 @@ impl Relay {
             }
             let now = self.now(Instant::now());
             while let Some(delivery) = self.poll_delivery(now) {
-                self.publish(session, &mut publishers, delivery).await;
+                self.publish(session, &mut publishers, delivery, false)
+                    .await;
             }
         }
         info!("emulator relay stopping");
         Ok(self.report())
     }
 
-    async fn publish(
+    /// Publishes `delivery` on its receiver's `in`; in lockstep with its delivery time
+    /// attached.
+    pub(crate) async fn publish(
         &mut self,
         session: &Session,
         publishers: &mut BTreeMap<NodeId, Publisher<'static>>,
         delivery: Delivery,
+        stamped: bool,
     ) {
         let publisher = match publishers.entry(delivery.to) {
             Entry::Occupied(e) => e.into_mut(),
             Entry::Vacant(v) => {
+                let congestion = if stamped {
+                    // Lockstep counts every delivery: wait for room rather than drop.
+                    zenoh::qos::CongestionControl::Block
+                } else {
+                    zenoh::qos::CongestionControl::Drop
+                };
                 match session
                     .declare_publisher(self.keys.radio_in(delivery.to))
+                    .congestion_control(congestion)
                     .await
                 {
                     Ok(p) => v.insert(p),
@@ -459,7 +497,12 @@ impl Relay {
                 }
             }
         };
-        match publisher.put(delivery.bytes.to_vec()).await {
+        let stamp = stamped.then(|| messages::time_attachment(delivery.at).to_vec());
+        match publisher
+            .put(delivery.bytes.to_vec())
+            .attachment(stamp)
+            .await
+        {
             Ok(()) => self.counters.published += 1,
             Err(e) => {
                 self.counters.publish_failed += 1;

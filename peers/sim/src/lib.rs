@@ -100,7 +100,19 @@ pub struct WorldConfig {
     /// listens: the world then takes no setpoints and publishes no pose for the drone
     /// (its gateway does), and still publishes what it senses.
     pub mavlink_to: Option<SocketAddr>,
+    /// Lockstep with the emulator and the agents (`transport::lockstep`): each motion
+    /// step waits until the emulator has run it and, at a planner instant, until every
+    /// agent's setpoint for it is in, however long that takes in wall time; the time
+    /// scale is then not kept.
+    pub lockstep: bool,
 }
+
+/// Wall time a lockstep step waits for the emulator before the world gives up.
+pub const LOCKSTEP_STALL: Duration = Duration::from_secs(60);
+
+/// Wall time a lockstep planner instant waits for a setpoint before flying on without
+/// it (counted in [`Record::setpoint_waits_expired`]).
+pub const LOCKSTEP_SETPOINT_WAIT: Duration = Duration::from_secs(10);
 
 #[derive(Debug, Error)]
 pub enum WorldError {
@@ -118,6 +130,10 @@ pub enum WorldError {
     Duration(f64),
     #[error("declaring {key}: {reason}")]
     Declare { key: String, reason: String },
+    #[error("lockstep: the emulator did not finish the step at t = {time:.3} s within {within:?}")]
+    LockstepStalled { time: f64, within: Duration },
+    #[error("lockstep flies simulated drones only: their vehicles' autopilots keep their own time")]
+    LockstepVehicles,
     #[error("vehicle link of drone {agent} to {addr}: {source}")]
     VehicleLink {
         agent: AgentId,
@@ -263,6 +279,10 @@ pub struct WorldPeer {
     step: u64,
     /// Lateness of each step of [`WorldPeer::run`] (ms).
     lateness_ms: Vec<f64>,
+    /// Pose samples published so far, and sensed samples to each drone (lockstep counts
+    /// them).
+    poses_published: u64,
+    sensed_published: u64,
     cpu_at_clock_start: Option<CpuTimes>,
 }
 
@@ -340,6 +360,8 @@ impl WorldPeer {
             setpoints: 0,
             malformed: 0,
             setpoint_waits_expired: 0,
+            poses_published: 0,
+            sensed_published: 0,
             setpoint_opener: None,
             samples: Vec::new(),
             step: 0,
@@ -411,6 +433,18 @@ impl WorldPeer {
         let t = self.time();
         self.drones.iter().any(|d| {
             d.setpoint.is_some_and(|(_, at)| t - at <= SETPOINT_HOLD) && d.planned_at < t - 1e-9
+        })
+    }
+
+    /// [`Self::awaits_setpoints`] in lockstep, where the first instant waits for every
+    /// drone's first setpoint too (the embedded simulation flies the first plan from
+    /// the first step).
+    fn awaits_lockstep_setpoints(&self) -> bool {
+        let t = self.time();
+        self.drones.iter().any(|d| {
+            d.vehicle.is_none()
+                && d.planned_at < t - 1e-9
+                && (self.step == 0 || d.setpoint.is_some_and(|(_, at)| t - at <= SETPOINT_HOLD))
         })
     }
 
@@ -549,8 +583,15 @@ impl WorldPeer {
             .declare_subscriber(keys.setpoint_all())
             .await
             .map_err(declare_err(keys.setpoint_all()))?;
+        // Lockstep counts every pose and sensed sample: wait for room rather than drop.
+        let congestion = if self.config.lockstep {
+            zenoh::qos::CongestionControl::Block
+        } else {
+            zenoh::qos::CongestionControl::Drop
+        };
         let clock = session
             .declare_publisher(keys.clock())
+            .congestion_control(congestion)
             .await
             .map_err(declare_err(keys.clock()))?;
         let mut poses = Vec::with_capacity(self.drones.len());
@@ -559,12 +600,14 @@ impl WorldPeer {
             poses.push(
                 session
                     .declare_publisher(keys.pose(d.id))
+                    .congestion_control(congestion)
                     .await
                     .map_err(declare_err(keys.pose(d.id)))?,
             );
             sensed.push(
                 session
                     .declare_publisher(keys.sensed(d.id))
+                    .congestion_control(congestion)
                     .await
                     .map_err(declare_err(keys.sensed(d.id)))?,
             );
@@ -583,6 +626,11 @@ impl WorldPeer {
             mavlink = self.config.mavlink_to.is_some(),
             "world running"
         );
+        if self.config.lockstep {
+            return self
+                .run_lockstep(session, &setpoints, clock, poses, sensed, shutdown)
+                .await;
+        }
         let mut ticks = tokio::time::interval_at(start, self.period());
         ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
         self.lateness_ms.reserve(self.steps as usize + 1);
@@ -620,6 +668,104 @@ impl WorldPeer {
                     self.step();
                 }
             }
+        }
+        Ok(self.record())
+    }
+
+    /// [`Self::run`] in lockstep ([`WorldConfig::lockstep`]): publish the step's samples,
+    /// grant the emulator the step, wait until it has run it (and, at a planner instant,
+    /// for the setpoints), then move.
+    async fn run_lockstep(
+        mut self,
+        session: &Session,
+        setpoints: &Subscriber<FifoChannelHandler<ZenohSample>>,
+        clock: Publisher<'_>,
+        poses: Vec<Publisher<'_>>,
+        sensed: Vec<Publisher<'_>>,
+        shutdown: impl Future<Output = ()>,
+    ) -> Result<Record, WorldError> {
+        if self.drones.iter().any(|d| d.vehicle.is_some()) {
+            return Err(WorldError::LockstepVehicles);
+        }
+        let declare_err = |key: String| {
+            move |e: zenoh::Error| WorldError::Declare {
+                key,
+                reason: e.to_string(),
+            }
+        };
+        let keys = self.keys.clone();
+        let grant = session
+            .declare_publisher(keys.sync_step())
+            .express(true)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .await
+            .map_err(declare_err(keys.sync_step()))?;
+        let stepped = session
+            .declare_subscriber(keys.sync_step_done())
+            .await
+            .map_err(declare_err(keys.sync_step_done()))?;
+        self.cpu_at_clock_start = cpu::own();
+        self.sample();
+        tokio::pin!(shutdown);
+        loop {
+            self.publish(&clock, &poses, &sensed).await;
+            if self.done() {
+                info!(t = self.time(), "world reached its duration");
+                break;
+            }
+            let t = self.time();
+            let until = (self.step + 1) as f64 * self.dt;
+            let step = messages::StepGrant {
+                time: t,
+                until,
+                poses: self.poses_published,
+                sensed: self.sensed_published,
+            };
+            if let Err(e) = grant.put(messages::encode(&step)).await {
+                warn!(error = %e, "publishing a lockstep step");
+            }
+            let stall = tokio::time::sleep(LOCKSTEP_STALL);
+            tokio::pin!(stall);
+            loop {
+                tokio::select! {
+                    () = &mut shutdown => {
+                        info!(t, "world stopped");
+                        return Ok(self.record());
+                    }
+                    Ok(sample) = setpoints.recv_async() => {
+                        self.on_setpoint(sample.key_expr().as_str(), &sample.payload().to_bytes());
+                    }
+                    Ok(sample) = stepped.recv_async() => {
+                        match messages::decode::<messages::StepDone>(&sample.payload().to_bytes()) {
+                            Ok(done) if done.until >= until - 1e-9 => break,
+                            Ok(_) => {}
+                            Err(e) => debug!(error = %e, "lockstep step answer dropped"),
+                        }
+                    }
+                    () = &mut stall => {
+                        return Err(WorldError::LockstepStalled { time: t, within: LOCKSTEP_STALL });
+                    }
+                }
+            }
+            if self.step.is_multiple_of(self.planner_every) {
+                let until = tokio::time::Instant::now() + LOCKSTEP_SETPOINT_WAIT;
+                while self.awaits_lockstep_setpoints() {
+                    match tokio::time::timeout_at(until, setpoints.recv_async()).await {
+                        Ok(Ok(sample)) => {
+                            self.on_setpoint(
+                                sample.key_expr().as_str(),
+                                &sample.payload().to_bytes(),
+                            );
+                        }
+                        Ok(Err(_)) | Err(_) => {
+                            self.setpoint_waits_expired += 1;
+                            warn!(t, "lockstep: a setpoint of this instant did not come");
+                            break;
+                        }
+                    }
+                }
+            }
+            self.step();
         }
         Ok(self.record())
     }
@@ -761,6 +907,9 @@ impl WorldPeer {
                 if let Err(e) = sensed[i].put(messages::encode(&msg)).await {
                     warn!(agent = d.id, error = %e, "publishing sensed obstacles");
                 }
+                if i == 0 {
+                    self.sensed_published += 1;
+                }
             }
             if d.vehicle.is_some() {
                 // Its gateway publishes its pose, from the autopilot.
@@ -775,6 +924,7 @@ impl WorldPeer {
             if let Err(e) = poses[i].put(messages::encode(&pose)).await {
                 warn!(agent = d.id, error = %e, "publishing a pose");
             }
+            self.poses_published += 1;
         }
     }
 }
@@ -897,6 +1047,7 @@ mod tests {
             pose_rate: None,
             epoch_unix_s: None,
             mavlink_to: None,
+            lockstep: false,
         };
         let mut world = WorldPeer::new(scenario, config)
             .unwrap()

@@ -80,6 +80,11 @@ struct Cli {
     /// agents to each other after they reach the world), before the clock starts.
     #[arg(long, default_value_t = 1.0)]
     settle: f64,
+    /// Lockstep with the emulator (`swarm-emulator --lockstep`) and the agents
+    /// (`--clock lockstep`): every step waits until they have run it, so that the run
+    /// decides the same whatever the host's load; `--time-scale` is then not kept.
+    #[arg(long, conflicts_with_all = ["mavlink_to", "epoch"])]
+    lockstep: bool,
 }
 
 #[tokio::main(flavor = "multi_thread")]
@@ -108,6 +113,7 @@ async fn main() -> anyhow::Result<()> {
             swarm_id: cli.swarm_id,
             epoch_unix_s: cli.epoch,
             mavlink_to: cli.mavlink_to,
+            lockstep: cli.lockstep,
         },
     )?;
     if let Some(dir) = &cli.credentials {

@@ -69,6 +69,7 @@ async fn publishes_clock_poses_and_sensed_and_flies_by_setpoints() {
             pose_rate: None,
             epoch_unix_s: None,
             mavlink_to: None,
+            lockstep: false,
         },
     )
     .expect("world");
