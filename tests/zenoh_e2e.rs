@@ -39,13 +39,19 @@ fn zenoh_cmd(variant: usize, time_scale: f64, report: &Path) -> Command {
 }
 
 fn zenoh_cmd_of(scenario: &str, variant: usize, time_scale: f64, report: &Path) -> Command {
+    let mut c = zenoh_base_cmd(scenario, variant, report);
+    c.args(["--time-scale", &time_scale.to_string()]);
+    c
+}
+
+/// `swarm run --zenoh` of one variant, its peers built, without a time scale.
+fn zenoh_base_cmd(scenario: &str, variant: usize, report: &Path) -> Command {
     peer_binary("swarm-sim");
     peer_binary("net-emulator");
     peer_binary("swarm-agent");
     let mut c = Command::new(swarm());
     c.current_dir(repo())
         .args(["run", "--zenoh", scenario, "--only", &variant.to_string()])
-        .args(["--time-scale", &time_scale.to_string()])
         .arg("--report")
         .arg(report)
         .stdin(Stdio::null())
@@ -60,12 +66,22 @@ fn metrics(report: &Path) -> Value {
 }
 
 fn embedded(variant: usize) -> Value {
-    let dir = tempdir(&format!("embedded-{variant}"));
+    run_embedded(SCENARIO, variant, &tempdir(&format!("embedded-{variant}")))
+}
+
+/// The metrics of variant `variant` of `scenario` run embedded, reported in `dir`.
+fn run_embedded(scenario: &str, variant: usize, dir: &Path) -> Value {
     let out: Output = Command::new(swarm())
         .current_dir(repo())
-        .args(["run", SCENARIO, "--only", &variant.to_string()])
+        .args([
+            "run",
+            scenario,
+            "--only",
+            &variant.to_string(),
+            "--no-plots",
+        ])
         .arg("--report")
-        .arg(&dir)
+        .arg(dir)
         .output()
         .expect("swarm run");
     assert!(
@@ -73,7 +89,7 @@ fn embedded(variant: usize) -> Value {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    metrics(&dir)["runs"][0].clone()
+    metrics(dir)["runs"][0].clone()
 }
 
 /// The processes file of a running `swarm run --zenoh`, once written.
@@ -305,42 +321,15 @@ fn assert_lockstep_flies_the_embedded_run(scenario: &str, variant: usize, runs: 
         .to_string_lossy()
         .into_owned();
     let dir = tempdir(&format!("lockstep-{name}-embedded"));
-    let out: Output = Command::new(swarm())
-        .current_dir(repo())
-        .args([
-            "run",
-            scenario,
-            "--only",
-            &variant.to_string(),
-            "--no-plots",
-            "--report",
-        ])
-        .arg(&dir)
-        .output()
-        .expect("swarm run");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let e = metrics(&dir)["runs"][0].clone();
+    let e = run_embedded(scenario, variant, &dir);
     let label = e["label"].as_str().expect("label").to_string();
     let track = embedded_track(&dir, &label);
     assert!(track.len() > 400, "{} trace samples", track.len());
     let mut tracks = Vec::new();
     for k in 0..runs {
         let report = tempdir(&format!("lockstep-{name}-{k}"));
-        peer_binary("swarm-sim");
-        peer_binary("net-emulator");
-        peer_binary("swarm-agent");
-        let mut c = Command::new(swarm());
-        c.current_dir(repo())
-            .args(["run", "--zenoh", scenario, "--only", &variant.to_string()])
-            .args(["--lockstep", "--report"])
-            .arg(&report)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit());
+        let mut c = zenoh_base_cmd(scenario, variant, &report);
+        c.arg("--lockstep");
         let mut guard = Children::default();
         guard.spawn(&mut c);
         let m = assert_clean_finish(&mut guard, &report, Duration::from_secs(600));

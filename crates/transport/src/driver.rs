@@ -26,7 +26,9 @@ use thiserror::Error;
 use tracing::{Instrument, debug, info, info_span, warn};
 use zenoh::Session;
 use zenoh::handlers::FifoChannelHandler;
+use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 
 use crate::keys::Keys;
@@ -198,27 +200,17 @@ impl Driver {
         let pose_sub = subscribe(session, keys.pose_all()).await?;
         let sensed_sub = subscribe(session, keys.sensed(id)).await?;
         let ref_sub = subscribe(session, keys.reference_all()).await?;
+        // Lockstep runs its own loop (`run_lockstep`) on the emulator's windows.
         let clock_sub = match self.config.clock {
-            ClockSource::World | ClockSource::Lockstep => {
-                Some(subscribe(session, keys.clock()).await?)
-            }
-            ClockSource::System { .. } => None,
+            ClockSource::World => Some(subscribe(session, keys.clock()).await?),
+            ClockSource::System { .. } | ClockSource::Lockstep => None,
         };
         let io = Io {
             radio_out: publish(session, keys.radio_out(id), true).await?,
             setpoint: publish(session, keys.setpoint(id), true).await?,
             telemetry: publish(session, keys.telemetry(id), false).await?,
         };
-        let alive_key = keys.alive(id);
-        let token = session
-            .liveliness()
-            .declare_token(alive_key.clone())
-            .await
-            .map_err(|source| DriverError::Declare {
-                what: "liveliness token",
-                key: alive_key.clone(),
-                source,
-            })?;
+        let token = declare_alive(session, keys.alive(id)).await?;
         info!(radio = ?self.config.radio, clock = ?self.config.clock, "agent running");
 
         let shell = &mut self.shell;
@@ -267,13 +259,7 @@ impl Driver {
             }
             publish_stats(&self.shared, shell);
         };
-        if let Err(e) = token.undeclare().await {
-            debug!(error = %e, "withdrawing the liveliness token");
-        }
-        publish_stats(&self.shared, shell);
-        let stats = shell.stats().clone();
-        info!(?stats, "agent stopped");
-        result.map(|()| stats)
+        finish(token, &self.shared, shell, result).await
     }
 }
 
@@ -304,16 +290,7 @@ impl Driver {
             telemetry: publish(session, keys.telemetry(id), false).await?,
         };
         let done = publish_blocking(session, keys.sync_done(id)).await?;
-        let alive_key = keys.alive(id);
-        let token = session
-            .liveliness()
-            .declare_token(alive_key.clone())
-            .await
-            .map_err(|source| DriverError::Declare {
-                what: "liveliness token",
-                key: alive_key.clone(),
-                source,
-            })?;
+        let token = declare_alive(session, keys.alive(id)).await?;
         info!(clock = ?self.config.clock, "agent running in lockstep");
 
         let shell = &mut self.shell;
@@ -386,14 +363,37 @@ impl Driver {
             }
             publish_stats(&self.shared, shell);
         };
-        if let Err(e) = token.undeclare().await {
-            debug!(error = %e, "withdrawing the liveliness token");
-        }
-        publish_stats(&self.shared, shell);
-        let stats = shell.stats().clone();
-        info!(?stats, "agent stopped");
-        result.map(|()| stats)
+        finish(token, &self.shared, shell, result).await
     }
+}
+
+/// The liveliness token `alive/<id>`, held while the driver runs.
+async fn declare_alive(session: &Session, key: String) -> Result<LivelinessToken, DriverError> {
+    session
+        .liveliness()
+        .declare_token(key.clone())
+        .await
+        .map_err(|source| DriverError::Declare {
+            what: "liveliness token",
+            key,
+            source,
+        })
+}
+
+/// Withdraws the token and returns the final counters (or the error the loop ended on).
+async fn finish(
+    token: LivelinessToken,
+    shared: &Mutex<DriverStats>,
+    shell: &mut Shell,
+    result: Result<(), DriverError>,
+) -> Result<DriverStats, DriverError> {
+    if let Err(e) = token.undeclare().await {
+        debug!(error = %e, "withdrawing the liveliness token");
+    }
+    publish_stats(shared, shell);
+    let stats = shell.stats().clone();
+    info!(?stats, "agent stopped");
+    result.map(|()| stats)
 }
 
 fn publish_stats(shared: &Mutex<DriverStats>, shell: &mut Shell) {
@@ -433,15 +433,7 @@ async fn publish(
     key: String,
     express: bool,
 ) -> Result<Publisher<'static>, DriverError> {
-    session
-        .declare_publisher(key.clone())
-        .express(express)
-        .await
-        .map_err(|source| DriverError::Declare {
-            what: "publisher",
-            key,
-            source,
-        })
+    declare_publisher(session, key, express, CongestionControl::Drop).await
 }
 
 /// Sleeps until `at`; never completes without it.
@@ -458,10 +450,19 @@ async fn publish_blocking(
     session: &Session,
     key: String,
 ) -> Result<Publisher<'static>, DriverError> {
+    declare_publisher(session, key, true, CongestionControl::Block).await
+}
+
+async fn declare_publisher(
+    session: &Session,
+    key: String,
+    express: bool,
+    congestion: CongestionControl,
+) -> Result<Publisher<'static>, DriverError> {
     session
         .declare_publisher(key.clone())
-        .express(true)
-        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .express(express)
+        .congestion_control(congestion)
         .await
         .map_err(|source| DriverError::Declare {
             what: "publisher",

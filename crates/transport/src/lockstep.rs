@@ -180,7 +180,9 @@ impl AgentWindows {
         let from = self.now.map_or(grant.from, |now| grant.from.max(now));
         // What the drone senses, then every pose at once (as the embedded simulation
         // hands an instant over), then references.
-        let world = std::mem::take(&mut self.world);
+        // Taken and put back, emptied, so that its room is reused from one window to the
+        // next.
+        let mut world = std::mem::take(&mut self.world);
         for sample in &world {
             if let WorldSample::Sensed(bytes) = sample {
                 shell.on_sensed(bytes, Some(from));
@@ -199,6 +201,8 @@ impl AgentWindows {
                 collect(shell, from, out);
             }
         }
+        world.clear();
+        self.world = world;
         loop {
             let delivery = self
                 .deliveries

@@ -153,13 +153,12 @@ impl Windows {
         Ok(())
     }
 
-    /// Whether the open window has every answer and every broadcast it counts.
-    fn complete(&self, until: Time) -> bool {
-        self.agents.iter().all(|a| {
-            self.answers.get(a).is_some_and(|d| {
-                d.until >= until - TIME_TOL
-                    && self.received.get(a).copied().unwrap_or(0) >= d.broadcasts
-            })
+    /// Whether `agent` has answered the window up to `until` and all the broadcasts it
+    /// counts are in.
+    fn answered(&self, agent: AgentId, until: Time) -> bool {
+        self.answers.get(&agent).is_some_and(|d| {
+            d.until >= until - TIME_TOL
+                && self.received.get(&agent).copied().unwrap_or(0) >= d.broadcasts
         })
     }
 
@@ -171,12 +170,7 @@ impl Windows {
         self.agents
             .iter()
             .copied()
-            .filter(|a| {
-                !self.answers.get(a).is_some_and(|d| {
-                    d.until >= until - TIME_TOL
-                        && self.received.get(a).copied().unwrap_or(0) >= d.broadcasts
-                })
-            })
+            .filter(|&a| !self.answered(a, until))
             .collect()
     }
 
@@ -191,7 +185,7 @@ impl Windows {
     pub fn poll(&mut self, relay: &mut Relay, wall: Instant) -> Option<Action> {
         let step = self.step?;
         if let Some((until, opened)) = self.open {
-            if !self.complete(until) {
+            if !self.agents.iter().all(|&a| self.answered(a, until)) {
                 if wall < opened + STALL {
                     return None;
                 }

@@ -663,7 +663,7 @@ impl WorldPeer {
                         break;
                     }
                     if self.step.is_multiple_of(self.planner_every) {
-                        self.await_setpoints(&setpoints).await;
+                        self.await_setpoints(&setpoints, SETPOINT_WAIT).await;
                     }
                     self.step();
                 }
@@ -748,22 +748,8 @@ impl WorldPeer {
                 }
             }
             if self.step.is_multiple_of(self.planner_every) {
-                let until = tokio::time::Instant::now() + LOCKSTEP_SETPOINT_WAIT;
-                while self.awaits_lockstep_setpoints() {
-                    match tokio::time::timeout_at(until, setpoints.recv_async()).await {
-                        Ok(Ok(sample)) => {
-                            self.on_setpoint(
-                                sample.key_expr().as_str(),
-                                &sample.payload().to_bytes(),
-                            );
-                        }
-                        Ok(Err(_)) | Err(_) => {
-                            self.setpoint_waits_expired += 1;
-                            warn!(t, "lockstep: a setpoint of this instant did not come");
-                            break;
-                        }
-                    }
-                }
+                self.await_setpoints(setpoints, LOCKSTEP_SETPOINT_WAIT)
+                    .await;
             }
             self.step();
         }
@@ -858,18 +844,37 @@ impl WorldPeer {
     }
 
     /// At a planner instant: receives setpoints until every driven drone has the one its
-    /// agent planned for this instant, for at most [`SETPOINT_WAIT`] of wall time, so that
-    /// each is flown from the step it was planned for, as in the embedded simulation,
-    /// however late it arrives; the steps held back are caught up afterwards.
-    async fn await_setpoints(&mut self, setpoints: &Subscriber<FifoChannelHandler<ZenohSample>>) {
-        let until = tokio::time::Instant::now() + SETPOINT_WAIT;
-        while self.awaits_setpoints() {
+    /// agent planned for this instant (in lockstep also every drone's first), for at most
+    /// `wait` of wall time, so that each is flown from the step it was planned for, as in
+    /// the embedded simulation, however late it arrives; the steps held back are caught
+    /// up afterwards.
+    async fn await_setpoints(
+        &mut self,
+        setpoints: &Subscriber<FifoChannelHandler<ZenohSample>>,
+        wait: Duration,
+    ) {
+        let until = tokio::time::Instant::now() + wait;
+        loop {
+            let waiting = if self.config.lockstep {
+                self.awaits_lockstep_setpoints()
+            } else {
+                self.awaits_setpoints()
+            };
+            if !waiting {
+                break;
+            }
             match tokio::time::timeout_at(until, setpoints.recv_async()).await {
                 Ok(Ok(sample)) => {
                     self.on_setpoint(sample.key_expr().as_str(), &sample.payload().to_bytes());
                 }
                 Ok(Err(_)) | Err(_) => {
                     self.setpoint_waits_expired += 1;
+                    if self.config.lockstep {
+                        warn!(
+                            t = self.time(),
+                            "lockstep: a setpoint of this instant did not come"
+                        );
+                    }
                     break;
                 }
             }
