@@ -133,7 +133,10 @@ pub(crate) fn obstacle_constraint(
     let pref_norm = relative_preferred.norm();
     if pref_norm > TINY {
         let g = relative_preferred / pref_norm;
-        let side = side_direction(&g, &(position - obstacle.shape.centroid()));
+        // The side the agent is on, from the obstacle's point closest to it: from the
+        // centroid, a tall column seen from mid-height gives a tilted side, whose
+        // pencil projects the column's whole height and finds no tangent.
+        let side = side_direction(&g, &(-closest.point));
         let across = g.cross(&side);
         for e1 in [side, across] {
             for m in tangent_normals(vertices, position, &closest.point, &e1, &g, r) {

@@ -251,6 +251,33 @@ fn static_box_between_agent_and_goal_is_never_entered_and_is_passed() {
 }
 
 #[test]
+fn a_tall_column_beside_the_path_costs_no_time() {
+    // The straight path at y = 1 clears the column (|y| <= 0.4, floor to ceiling) by
+    // 0.6 m, twice the agent's radius, so going past it needs no detour. The agent flies
+    // at mid-height, above the column's centroid: the side of the column it is on must
+    // come from the closest point, not from the centroid (whose offset is tilted and
+    // made the agent crawl past at a few cm/s).
+    let params = PlannerParams::default();
+    let column = MovingBox {
+        lo: Vec3::new(-0.3, -0.4, 0.0),
+        hi: Vec3::new(0.3, 0.4, 10.0),
+        velocity: Vec3::zeros(),
+    };
+    let start = Vec3::new(-6.0, 1.0, 7.0);
+    let goal = Vec3::new(6.0, 1.0, 7.0);
+    let free = simulate(params, &[(start, goal)], &[], 60.0);
+    let past = simulate(params, &[(start, goal)], &[column], 60.0);
+    assert!(free.all_arrived && past.all_arrived);
+    assert!(
+        past.steps <= free.steps + 1,
+        "{} steps past the column, {} without it",
+        past.steps,
+        free.steps
+    );
+    assert!(past.min_obstacle_clearance >= params.radius - TOL);
+}
+
+#[test]
 fn wide_wall_straight_ahead_is_never_entered() {
     // A wall much wider than the agent's horizon: getting around is not guaranteed, not
     // entering is.
