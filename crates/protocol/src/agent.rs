@@ -30,6 +30,10 @@ use crate::wire::{
 };
 
 /// The phases of an epoch whose own are not known yet: one round each.
+/// Radius (in the position-time space, m) below which the members' common region counts
+/// as empty for the split check: a sliver no formation can use.
+const COMMON_REGION_MIN_RADIUS: f64 = 1e-3;
+
 const SHORTEST_PHASES: Phases = Phases {
     rounds_per_phase: 1,
 };
@@ -1040,7 +1044,9 @@ impl Agent {
             && let Some(graph) = self.intersection_graph(k, &members)
         {
             let threshold = self.config.tuning.split_threshold;
-            if graph.split_flag(threshold) {
+            if graph.split_flag(threshold)
+                || (graph.any_empty(threshold) && !self.common_region_exists(k, &members))
+            {
                 let groups = graph.bipartition(threshold);
                 if !groups[0].is_empty() && !groups[1].is_empty() {
                     let teams = [Team::new(k + 1, &groups[0]), Team::new(k + 1, &groups[1])];
@@ -1088,6 +1094,23 @@ impl Agent {
         }
     }
 
+    /// Whether the members' goal-directed regions of epoch `k` have a common point, the
+    /// `P^k` of the formation (4-4): its Chebyshev ball has a positive radius.
+    fn common_region_exists(&mut self, k: u64, members: &[AgentId]) -> bool {
+        self.tilde_i.clear();
+        for &j in members {
+            let Some(g) = goal_region(&self.store, k, j) else {
+                return false;
+            };
+            for r in &g.rows {
+                self.tilde_i
+                    .push_unit(Vec4::new(r[0], r[1], r[2], r[3]), r[4]);
+            }
+        }
+        regions::mvie::chebyshev_centre(&self.tilde_i, &mut self.mvie)
+            .is_ok_and(|ball| ball.radius > COMMON_REGION_MIN_RADIUS)
+    }
+
     /// `A_a` (4-17) from the members' rows, entries missing from lost rows computed
     /// locally from the regions (identical numbers); `None` if a region is missing or
     /// an entry cannot be computed.
@@ -1128,9 +1151,14 @@ impl Agent {
                 sizes[(j, i)] = v;
             }
         }
+        let actions = members
+            .iter()
+            .map(|&j| goal_region(&self.store, k, j).map(|g| g.action))
+            .collect();
         Some(IntersectionGraph {
             members: members.to_vec(),
             sizes,
+            actions,
         })
     }
 

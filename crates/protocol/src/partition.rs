@@ -2,6 +2,15 @@
 //! from the members' upper-triangle rows (Alg. 5, (4-17)), the `split` flag, and the
 //! bipartition that minimises the cut intersection sizes.
 //!
+//! **Avoidance actions.** The regions stand in for the members' intended paths (3-1):
+//! a team should split where its members would go round an obstacle in different ways.
+//! An empty intersection between two members that take the same action (both direct,
+//! say, on either side of a column that neither has to avoid) is geometry, not a
+//! different way: it sets the flag only where the team has no common region at all, the
+//! split's other purpose (4-3: the formation needs a non-empty `P^k`). When the members' actions fall into exactly
+//! two classes, the split follows them, so that each new team shares its action (as in
+//! the thesis's runs, 5-1-1); otherwise the graph decides as below.
+//!
 //! **Bipartition.** If the graph of non-empty intersections is disconnected, a cut of
 //! size zero exists: its components are dealt into two groups, largest first (ties by
 //! lowest id), each into the currently smaller group (ties to the first), which keeps
@@ -16,22 +25,72 @@
 
 use nalgebra::{DMatrix, SymmetricEigen};
 
+use regions::goal::AvoidanceAction;
+
 use crate::api::AgentId;
 
-/// The symmetric intersection-size matrix of a team, members sorted by id.
+/// The symmetric intersection-size matrix of a team, members sorted by id, with each
+/// member's avoidance action.
 #[derive(Debug, Clone)]
 pub struct IntersectionGraph {
     pub members: Vec<AgentId>,
     /// `A_a = A_{i,a} + A_{i,a}^T` (4-17), zero diagonal.
     pub sizes: DMatrix<f64>,
+    /// The action each member's region was grown with, in `members`' order; `None`
+    /// where not known, which counts as different from every action.
+    pub actions: Vec<Option<AvoidanceAction>>,
 }
 
 impl IntersectionGraph {
-    /// `split` of Alg. 5: whether any pair's intersection is empty (size at most
-    /// `threshold`).
+    /// `split` of Alg. 5 for pairs whose avoidance actions differ (module doc): whether
+    /// such a pair's intersection is empty (size at most `threshold`).
     pub fn split_flag(&self, threshold: f64) -> bool {
+        self.empty_pair(threshold, true)
+    }
+
+    /// `split` of Alg. 5 as printed: whether any pair's intersection is empty.
+    pub fn any_empty(&self, threshold: f64) -> bool {
+        self.empty_pair(threshold, false)
+    }
+
+    fn empty_pair(&self, threshold: f64, differing_actions: bool) -> bool {
         let n = self.members.len();
-        (0..n).any(|i| (i + 1..n).any(|j| self.sizes[(i, j)] <= threshold))
+        (0..n).any(|i| {
+            (i + 1..n).any(|j| {
+                self.sizes[(i, j)] <= threshold && !(differing_actions && self.same_action(i, j))
+            })
+        })
+    }
+
+    fn same_action(&self, i: usize, j: usize) -> bool {
+        match (self.actions.get(i), self.actions.get(j)) {
+            (Some(Some(a)), Some(Some(b))) => a == b,
+            _ => false,
+        }
+    }
+
+    /// The members grouped by action, if every action is known and there are exactly
+    /// two of them.
+    fn action_classes(&self) -> Option<[Vec<usize>; 2]> {
+        let n = self.members.len();
+        if self.actions.len() != n {
+            return None;
+        }
+        let first = self.actions.first().copied().flatten()?;
+        let mut other = None;
+        let mut groups: [Vec<usize>; 2] = [Vec::new(), Vec::new()];
+        for (i, a) in self.actions.iter().enumerate() {
+            let a = (*a)?;
+            if a == first {
+                groups[0].push(i);
+            } else if other.is_none_or(|o| o == a) {
+                other = Some(a);
+                groups[1].push(i);
+            } else {
+                return None;
+            }
+        }
+        (!groups[1].is_empty()).then_some(groups)
     }
 
     /// The two groups (each sorted), the one holding the lowest id first.
@@ -39,6 +98,9 @@ impl IntersectionGraph {
         let n = self.members.len();
         if n < 2 {
             return [self.members.clone(), Vec::new()];
+        }
+        if let Some(groups) = self.action_classes() {
+            return self.ids(groups);
         }
         let edge = |i: usize, j: usize| self.sizes[(i, j)] > threshold;
         // Components of the non-empty intersections.
@@ -69,6 +131,11 @@ impl IntersectionGraph {
         } else {
             self.spectral()
         };
+        self.ids(groups)
+    }
+
+    /// Indices to sorted ids, the group holding the lowest id first.
+    fn ids(&self, groups: [Vec<usize>; 2]) -> [Vec<AgentId>; 2] {
         let mut out = groups.map(|g| {
             let mut ids: Vec<AgentId> = g.iter().map(|&i| self.members[i]).collect();
             ids.sort_unstable();
@@ -166,7 +233,38 @@ mod tests {
         IntersectionGraph {
             members: members.to_vec(),
             sizes,
+            actions: vec![None; n],
         }
+    }
+
+    #[test]
+    fn an_empty_pair_with_the_same_action_does_not_split() {
+        use AvoidanceAction::{Direct, Left, Right};
+        // Members 1 and 2 do not intersect, but both fly direct: no split.
+        let mut g = graph(&[1, 2, 3], &[(0, 2, 1.0), (1, 2, 1.0)]);
+        g.actions = vec![Some(Direct), Some(Direct), Some(Direct)];
+        assert!(!g.split_flag(0.0));
+        // The same pair with different actions splits.
+        g.actions = vec![Some(Left), Some(Right), Some(Left)];
+        assert!(g.split_flag(0.0));
+        // An unknown action counts as different.
+        g.actions = vec![Some(Direct), None, Some(Direct)];
+        assert!(g.split_flag(0.0));
+    }
+
+    #[test]
+    fn two_action_classes_split_along_the_actions() {
+        use AvoidanceAction::{Direct, Left, Right};
+        // The graph alone would cut {1, 3} from {2, 4} (only 1-3 and 2-4 intersect);
+        // the actions say 1, 2 go left and 3, 4 right, and the split follows them.
+        let mut g = graph(&[1, 2, 3, 4], &[(0, 2, 2.0), (1, 3, 2.0)]);
+        assert_eq!(g.bipartition(0.0), [vec![1, 3], vec![2, 4]]);
+        g.actions = vec![Some(Left), Some(Left), Some(Right), Some(Right)];
+        assert!(g.split_flag(0.0));
+        assert_eq!(g.bipartition(0.0), [vec![1, 2], vec![3, 4]]);
+        // Three classes: the graph decides.
+        g.actions = vec![Some(Left), Some(Direct), Some(Right), Some(Right)];
+        assert_eq!(g.bipartition(0.0), [vec![1, 3], vec![2, 4]]);
     }
 
     #[test]

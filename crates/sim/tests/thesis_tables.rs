@@ -82,8 +82,11 @@ fn table_5_1_static_environment() {
     let a = aggregate(new.iter().copied());
     let mean = a.inter_agent_distance_m.mean.unwrap();
     assert!((mean - 1.94).abs() <= 0.1 * 1.94, "mean {mean}");
-    // Every run of the new method ends as one team.
+    // Every run of the new method ends as one team, and it splits only where the
+    // members' avoidance actions differ (thesis: at the frontal start alone).
     assert!(new.iter().all(|r| r.final_teams == 1));
+    let split = new.iter().filter(|r| r.splits > 0).count();
+    assert!(split <= 3, "{split} of 13 starts split");
 }
 
 #[test]
@@ -156,5 +159,5 @@ fn randomised_worlds_stay_safe_and_do_not_deadlock() {
     // Thesis 5-2-2: one deadlock in 30; scattering is temporary.
     assert!(runs.iter().filter(|r| r.deadlock).count() <= 1);
     let one_team = runs.iter().filter(|r| r.final_teams == 1).count();
-    assert!(one_team >= 24, "{one_team} of 30 end as one team");
+    assert!(one_team >= 27, "{one_team} of 30 end as one team");
 }
