@@ -30,10 +30,6 @@ use crate::wire::{
 };
 
 /// The phases of an epoch whose own are not known yet: one round each.
-/// Radius (in the position-time space, m) below which the members' common region counts
-/// as empty for the split check: a sliver no formation can use.
-const COMMON_REGION_MIN_RADIUS: f64 = 1e-3;
-
 const SHORTEST_PHASES: Phases = Phases {
     rounds_per_phase: 1,
 };
@@ -1045,7 +1041,8 @@ impl Agent {
         {
             let threshold = self.config.tuning.split_threshold;
             if graph.split_flag(threshold)
-                || (graph.any_empty(threshold) && !self.common_region_exists(k, &members))
+                || (graph.any_empty(threshold)
+                    && !self.common_region_usable(k, &members, threshold))
             {
                 let groups = graph.bipartition(threshold);
                 if !groups[0].is_empty() && !groups[1].is_empty() {
@@ -1094,21 +1091,28 @@ impl Agent {
         }
     }
 
-    /// Whether the members' goal-directed regions of epoch `k` have a common point, the
-    /// `P^k` of the formation (4-4): its Chebyshev ball has a positive radius.
-    fn common_region_exists(&mut self, k: u64, members: &[AgentId]) -> bool {
+    /// Whether the members' goal-directed regions of epoch `k` leave the formation a
+    /// common region `P^k` (4-4) that counts as non-empty by the split check's own
+    /// measure: its size relative to the members' own (`V / (prod V_i)^(1/n)`, the pair
+    /// test's `V_ij / sqrt(V_i V_j)` for two) above `threshold`.
+    fn common_region_usable(&mut self, k: u64, members: &[AgentId], threshold: f64) -> bool {
         self.tilde_i.clear();
+        let mut log_own = 0.0;
         for &j in members {
             let Some(g) = goal_region(&self.store, k, j) else {
                 return false;
             };
-            for r in &g.rows {
-                self.tilde_i
-                    .push_unit(Vec4::new(r[0], r[1], r[2], r[3]), r[4]);
+            polytope_of(&g.rows, &mut self.tilde_j);
+            match regions::intersection::region_size(&self.tilde_j, &mut self.mvie) {
+                Ok(v) if v > 0.0 => log_own += v.ln(),
+                _ => return false,
             }
+            self.tilde_i.extend_from(&self.tilde_j);
         }
-        regions::mvie::chebyshev_centre(&self.tilde_i, &mut self.mvie)
-            .is_ok_and(|ball| ball.radius > COMMON_REGION_MIN_RADIUS)
+        match regions::intersection::region_size(&self.tilde_i, &mut self.mvie) {
+            Ok(v) if v > 0.0 => v.ln() - log_own / members.len() as f64 > threshold.ln(),
+            _ => false,
+        }
     }
 
     /// `A_a` (4-17) from the members' rows, entries missing from lost rows computed

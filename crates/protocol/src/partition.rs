@@ -6,8 +6,9 @@
 //! a team should split where its members would go round an obstacle in different ways.
 //! An empty intersection between two members that take the same action (both direct,
 //! say, on either side of a column that neither has to avoid) is geometry, not a
-//! different way: it sets the flag only where the team has no common region at all, the
-//! split's other purpose (4-3: the formation needs a non-empty `P^k`). When the members' actions fall into exactly
+//! different way: it sets the flag only where the team's common region counts as empty
+//! by the same measure, the split's other purpose (4-3: the formation needs a non-empty
+//! `P^k`). When the members' actions fall into exactly
 //! two classes, the split follows them, so that each new team shares its action (as in
 //! the thesis's runs, 5-1-1); otherwise the graph decides as below.
 //!

@@ -87,6 +87,13 @@ fn table_5_1_static_environment() {
     assert!(new.iter().all(|r| r.final_teams == 1));
     let split = new.iter().filter(|r| r.splits > 0).count();
     assert!(split <= 3, "{split} of 13 starts split");
+    // Where the team stays whole it keeps its formation's size: no two members closer
+    // than 1.3 m (the square's side is 1.5 m; it shrank to 0.5 m once, and drones held
+    // back beside the column closed it to 0.9 m).
+    for r in new.iter().filter(|r| r.splits == 0) {
+        let min = r.inter_agent_distance_m.min.unwrap();
+        assert!(min >= 1.3, "{}: closest members {min} m", r.label);
+    }
 }
 
 #[test]
@@ -99,9 +106,11 @@ fn table_5_2_dynamic_environment() {
     assert!(new.splits >= 1 && new.merges >= 1, "{new:?}");
     assert_eq!(new.final_teams, 1);
     assert_eq!(new.time_broken_s, 0.0);
-    // It tracks the circle: the centroid stays within half a metre of the path.
+    // It tracks the circle: the centroid stays within 0.6 m of the path (the halves'
+    // centroids pass the obstacle on either side of it for the 8 s of the split).
     let tracking = new.reference_tracking_m.expect("a moving reference");
-    assert!(tracking.max.unwrap() < 0.5, "{tracking:?}");
+    assert!(tracking.max.unwrap() < 0.6, "{tracking:?}");
+    assert!(tracking.mean.unwrap() < 0.2, "{tracking:?}");
     // The original approach never splits; the new one tracks closer.
     let original = runs.iter().find(|r| r.method == Method::Original).unwrap();
     assert_eq!(original.splits, 0);
@@ -114,12 +123,17 @@ fn table_5_3_parameters_static() {
     let runs = run_all(&s);
     assert_eq!(runs.len(), 11, "default and ten changed parameters");
     assert_safe(&runs);
-    for m in &runs {
-        // The frontal start splits with every parameter set.
-        assert!(m.splits >= 1, "{}", m.label);
+    for (m, v) in runs.iter().zip(s.variants()) {
+        // The frontal start splits with every parameter set but r_B = 2, where every
+        // member flies direct and their regions, cut by 2 m views, keep a common region
+        // (README, the thesis's evaluation).
+        if s.parameters_label(&v) != Some("r_B = 2") {
+            assert!(m.splits >= 1, "{}", m.label);
+        }
     }
-    // All but one reach the reference: with tau = 2 the halves end apart, out of range
-    // of each other's merge check (not in the thesis, which reaches it with every set).
+    // All but one reach the reference: with r_B = 2 the whole team holds its preferred
+    // scale in that small common region and crawls (not in the thesis, which reaches
+    // it with every set).
     let reached = runs.iter().filter(|r| r.success).count();
     assert!(reached >= 10, "{reached} of 11 reach the reference");
 }
