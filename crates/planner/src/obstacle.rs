@@ -133,10 +133,17 @@ pub(crate) fn obstacle_constraint(
     let pref_norm = relative_preferred.norm();
     if pref_norm > TINY {
         let g = relative_preferred / pref_norm;
-        // The side the agent is on, from the obstacle's point closest to it: from the
-        // centroid, a tall column seen from mid-height gives a tilted side, whose
-        // pencil projects the column's whole height and finds no tangent.
-        let side = side_direction(&g, &(-closest.point));
+        // The side the agent is on, from a static obstacle's point closest to it: from
+        // the centroid, a tall column seen from mid-height gives a tilted side, whose
+        // pencil projects the column's whole height and finds no tangent. A moving
+        // obstacle keeps its centroid: its closest point can lie on a thin face (the
+        // top of a flat box), whose tangent a drone cannot follow at the relative speed.
+        let from = if w.norm() > TINY {
+            position - obstacle.shape.centroid()
+        } else {
+            -closest.point
+        };
+        let side = side_direction(&g, &from);
         let across = g.cross(&side);
         for e1 in [side, across] {
             for m in tangent_normals(vertices, position, &closest.point, &e1, &g, r) {
