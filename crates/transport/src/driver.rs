@@ -436,8 +436,9 @@ async fn publish(
     declare_publisher(session, key, express, CongestionControl::Drop).await
 }
 
-/// Sleeps until `at`; never completes without it.
-async fn sleep_until_opt(at: Option<Instant>) {
+/// Sleeps until `at`; never completes without it (a `select!` arm for an optional
+/// deadline).
+pub async fn sleep_until_opt(at: Option<Instant>) {
     match at {
         Some(at) => tokio::time::sleep_until(at.into()).await,
         None => std::future::pending().await,

@@ -20,7 +20,7 @@ pub mod seals;
 pub mod session;
 pub mod shell;
 
-pub use driver::{ClockSource, Driver, DriverConfig, DriverError, swarm_time};
+pub use driver::{ClockSource, Driver, DriverConfig, DriverError, sleep_until_opt, swarm_time};
 pub use session::{SessionError, SessionOverrides};
 pub use shell::{DriverStats, Publication, RadioMode, Seals, Shell};
 

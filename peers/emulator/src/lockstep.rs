@@ -16,7 +16,7 @@ use transport::messages::{self, MessageError, StepDone, StepGrant, WindowDone, W
 use zenoh::Session;
 use zenoh::pubsub::Publisher;
 
-use crate::relay::{Relay, RelayError};
+use crate::relay::{Relay, RelayError, declare_err};
 
 /// Wall time a window waits for a silent agent before it closes without it (counted in
 /// [`LockstepCounters::stalls`]): an agent that died must not wedge the swarm.
@@ -264,12 +264,6 @@ impl Relay {
         shutdown: impl Future<Output = ()>,
     ) -> Result<(crate::CountersReport, LockstepCounters), RelayError> {
         let keys = self.keys().clone();
-        let declare_err = |key: String| {
-            move |e: zenoh::Error| RelayError::Declare {
-                key,
-                reason: e.to_string(),
-            }
-        };
         let out_sub = session
             .declare_subscriber(keys.radio_out_all())
             .await
@@ -312,13 +306,7 @@ impl Relay {
         let mut publishers: BTreeMap<NodeId, Publisher<'static>> = BTreeMap::new();
         tokio::pin!(shutdown);
         loop {
-            let stall = windows.stall_at();
-            let timer = async move {
-                match stall {
-                    Some(at) => tokio::time::sleep_until(at.into()).await,
-                    None => std::future::pending().await,
-                }
-            };
+            let timer = transport::sleep_until_opt(windows.stall_at());
             tokio::select! {
                 () = &mut shutdown => break,
                 Ok(sample) = step_sub.recv_async() => {

@@ -79,6 +79,14 @@ pub enum RelayError {
     Declare { key: String, reason: String },
 }
 
+/// The error of declaring `key` (subscriber, publisher, queryable), for `map_err`.
+pub(crate) fn declare_err(key: String) -> impl FnOnce(zenoh::Error) -> RelayError {
+    move |e| RelayError::Declare {
+        key,
+        reason: e.to_string(),
+    }
+}
+
 /// Why a live fault was refused.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum FaultRejected {
@@ -376,45 +384,32 @@ impl Relay {
         shutdown: impl Future<Output = ()>,
     ) -> Result<CountersReport, RelayError> {
         let keys = self.keys.clone();
-        let declare_err = |key: &str| {
-            let key = key.to_string();
-            move |e: zenoh::Error| RelayError::Declare {
-                key,
-                reason: e.to_string(),
-            }
-        };
         let out_sub = session
             .declare_subscriber(keys.radio_out_all())
             .await
-            .map_err(declare_err(&keys.radio_out_all()))?;
+            .map_err(declare_err(keys.radio_out_all()))?;
         let pose_sub = session
             .declare_subscriber(keys.pose_all())
             .await
-            .map_err(declare_err(&keys.pose_all()))?;
+            .map_err(declare_err(keys.pose_all()))?;
         let clock_sub = session
             .declare_subscriber(keys.clock())
             .await
-            .map_err(declare_err(&keys.clock()))?;
+            .map_err(declare_err(keys.clock()))?;
         let fault_q = session
             .declare_queryable(keys.emulator_fault())
             .await
-            .map_err(declare_err(&keys.emulator_fault()))?;
+            .map_err(declare_err(keys.emulator_fault()))?;
         let counters_q = session
             .declare_queryable(keys.emulator_counters())
             .await
-            .map_err(declare_err(&keys.emulator_counters()))?;
+            .map_err(declare_err(keys.emulator_counters()))?;
         info!(prefix = keys.prefix(), "emulator relay running");
 
         let mut publishers: BTreeMap<NodeId, Publisher<'static>> = BTreeMap::new();
         tokio::pin!(shutdown);
         loop {
-            let wake = self.next_wake();
-            let timer = async move {
-                match wake {
-                    Some(at) => tokio::time::sleep_until(at.into()).await,
-                    None => std::future::pending().await,
-                }
-            };
+            let timer = transport::sleep_until_opt(self.next_wake());
             tokio::select! {
                 () = &mut shutdown => break,
                 Ok(sample) = clock_sub.recv_async() => {

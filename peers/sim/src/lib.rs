@@ -143,6 +143,14 @@ pub enum WorldError {
     },
 }
 
+/// The error of declaring `key` (subscriber, publisher), for `map_err`.
+fn declare_err(key: String) -> impl FnOnce(zenoh::Error) -> WorldError {
+    move |e| WorldError::Declare {
+        key,
+        reason: e.to_string(),
+    }
+}
+
 /// One drone at one sample time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
@@ -572,12 +580,6 @@ impl WorldPeer {
         session: &Session,
         shutdown: impl Future<Output = ()>,
     ) -> Result<Record, WorldError> {
-        let declare_err = |key: String| {
-            move |e: zenoh::Error| WorldError::Declare {
-                key,
-                reason: e.to_string(),
-            }
-        };
         let keys = self.keys.clone();
         let setpoints = session
             .declare_subscriber(keys.setpoint_all())
@@ -687,12 +689,6 @@ impl WorldPeer {
         if self.drones.iter().any(|d| d.vehicle.is_some()) {
             return Err(WorldError::LockstepVehicles);
         }
-        let declare_err = |key: String| {
-            move |e: zenoh::Error| WorldError::Declare {
-                key,
-                reason: e.to_string(),
-            }
-        };
         let keys = self.keys.clone();
         let grant = session
             .declare_publisher(keys.sync_step())
