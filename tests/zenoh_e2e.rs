@@ -685,7 +685,15 @@ fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
     // The emulator stopped the replayed and forged rounds (stale, or not sealed by the
     // agent of their key) and the flood beyond the spare's rate before reading it.
     assert!(n(&relay["unsealed"]) >= forged, "{relay}");
-    assert!(n(&relay["rate_limited"]) >= flooded / 2, "{relay}");
+    // How much of the flood reaches the emulator depends on the host's load (Zenoh drops
+    // what its queues cannot take), so the limiter is judged on what arrived: every
+    // flood frame it let through is read and refused as malformed (its payload is no
+    // envelope), and those are at most the spare's burst and its rate over the flood
+    // and the drain, with 2 s to spare for late deliveries; the rest was refused unread.
+    let limit = seal::RateLimit::default();
+    let allowance = limit.burst + limit.rate * (2.5 + 0.5 + 2.0);
+    assert!(n(&relay["rate_limited"]) > 0, "{relay}");
+    assert!(n(&relay["malformed"]) as f64 <= allowance, "{relay}");
     // The world flew no replayed setpoint.
     let record: Value = serde_json::from_str(
         &std::fs::read_to_string(report.join("record-06-gdofcr.json")).unwrap(),
