@@ -7,8 +7,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::FormationError;
 
-/// Default of [`FormationSettings::min_slot_clearance`]: half a metre between bodies,
-/// so that robots of the thesis's size (r = 0.25 m) keep slots at least 1 m apart.
+/// Default of [`FormationSettings::min_slot_clearance`]: none beyond the bodies
+/// themselves (README, decisions, *Slot clearance*: a positive default makes the crowded
+/// end of the sixteen-robot run infeasible).
 pub const DEFAULT_MIN_SLOT_CLEARANCE: f64 = 0.0;
 
 /// The weights `w_t, w_s, w_q` of the cost (4-19). Thesis 5-1-1: 0.5, 1, 2.
