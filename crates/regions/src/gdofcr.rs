@@ -30,8 +30,8 @@ pub struct Obstacle {
 pub struct RegionParams {
     /// Prediction horizon `tau` (s).
     pub tau: f64,
-    /// Visibility radius `r_B` (m); the region is bounded by the box of this half-width
-    /// around the agent, beyond which it knows nothing.
+    /// Visibility radius `r_B` (m); with `q_max tau` it bounds the region (see
+    /// [`RegionParams::reach`]).
     pub r_b: f64,
     /// Maximum speed `q_max` (m/s).
     pub q_max: f64,
@@ -49,7 +49,7 @@ pub struct RegionParams {
     /// [`crate::goal::GoalParams::hysteresis`].
     pub hysteresis: f64,
     /// Optional world bounds (e.g. floor and ceiling): the workspace the robot's whole
-    /// body stays in, intersected with the view box (see [`region_bounds`]).
+    /// body stays in, intersected with the region's box (see [`region_bounds`]).
     pub world_bounds: Option<(Vec3, Vec3)>,
     /// Values of `alpha_d` tried, in order, after the nominal one fails (4-2-3).
     pub alpha_d_relaxations: Vec<f64>,
@@ -58,6 +58,19 @@ pub struct RegionParams {
     /// Bound the GDOFCR of a static obstacle's avoidance by the avoidance half-space
     /// (see [`avoidance_halfspace`]).
     pub avoidance_halfspace: bool,
+}
+
+impl RegionParams {
+    /// The half-width of the box around the agent that bounds its regions: the larger of
+    /// the view `r_B` and the reachable distance `q_max tau`. The thesis bounds the
+    /// formation by reachability (4-4), not by sight: with a view shorter than the
+    /// reachable space, `P^k` may overlap obstacles not yet seen (5-2-1, "Visibility
+    /// range"), which the local planner avoids once they are. Bounded by the view
+    /// instead, four views of 2 m left the team a common region in which its formation
+    /// of 1.5 m could move 0.15 m per second.
+    pub fn reach(&self) -> f64 {
+        self.r_b.max(self.q_max * self.tau)
+    }
 }
 
 impl Default for RegionParams {
@@ -233,8 +246,8 @@ impl RegionParams {
 /// inside, as the clipping of the goal seed needs.
 pub const WORKSPACE_RECOVERY_SLACK: f64 = 0.01;
 
-/// The bounds of every region: the view box of half-width `r_B` around the agent, the
-/// optional workspace, and `0 <= t <= tau` (thesis 4-2-3).
+/// The bounds of every region: the box of half-width [`RegionParams::reach`] around the
+/// agent, the optional workspace, and `0 <= t <= tau` (thesis 4-2-3).
 ///
 /// The workspace enters as an obstacle would (2-4): its outside is forbidden to the
 /// robot's whole cylinder `A(p)`, so the robot's centre is bounded by the workspace
@@ -254,7 +267,7 @@ pub fn region_bounds(position: &Vec3, params: &RegionParams) -> HPolytope<4> {
             let mut e = Vec4::zeros();
             e[k] = sign;
             let p = sign * position[k];
-            let view = p + params.r_b;
+            let view = p + params.reach();
             let Some(c) = inner.map(|(lo, hi)| if sign > 0.0 { hi[k] } else { -lo[k] }) else {
                 bounds.push_unit(e, view);
                 continue;
@@ -294,7 +307,7 @@ pub fn inner_workspace(params: &RegionParams) -> Option<(Vec3, Vec3)> {
 /// points of the avoidance plane reachable on a direct path past the obstacle).
 ///
 /// The thesis's regions carry the avoidance action implicitly, through the seed points.
-/// IRIS in the whole view box, however, grows a single obstacle's region across the
+/// IRIS in the whole bounding box, however, grows a single obstacle's region across the
 /// obstacle's front, and the team's formation, pulled toward the reference, then parks
 /// in front of the obstacle. Bounding the region by this half-space makes the action
 /// explicit: the region only shrinks (it stays obstacle-free), `(p, 0)` lies on its
@@ -745,8 +758,8 @@ fn check_view(view: &AgentView<'_>) -> Result<(), RegionError> {
 }
 
 /// Pulls `p2` back along the segment from `p1` until it lies inside `bounds` (with a
-/// small margin): a far reference would otherwise put the goal seed outside the view box
-/// and no region could contain it. `p1` is inside by construction of the bounds.
+/// small margin): a far reference would otherwise put the goal seed outside the region's
+/// box and no region could contain it. `p1` is inside by construction of the bounds.
 fn clip_seed_to_bounds(p1: &Vec4, p2: &Vec4, bounds: &HPolytope<4>) -> Vec4 {
     const MARGIN: f64 = 1e-3;
     let dir = p2 - p1;
@@ -844,14 +857,14 @@ mod tests {
             }
         );
         assert_seeds_inside(&g);
-        // The far reference is pulled back into the box of half-width r_B, along the path.
+        // The far reference is pulled back into the region's box, along the path.
         let p2 = g.seeds[1];
         assert!(
-            (p2.x - (2.0 + params.r_b)).abs() < 0.01 && (p2.y - 8.0).abs() < 1e-9,
+            (p2.x - (2.0 + params.reach())).abs() < 0.01 && (p2.y - 8.0).abs() < 1e-9,
             "{p2:?}"
         );
         assert!(p2.w > 0.0 && p2.w <= params.tau);
-        // Without obstacles the region is the whole view box over the horizon.
+        // Without obstacles the region is the whole box over the horizon.
         let far = Vec4::new(2.0 - 5.9, 8.0 + 5.9, 6.0 - 5.9, 2.9);
         assert!(g.region.polytope.contains(&far, 1e-9));
     }
@@ -1021,6 +1034,33 @@ mod tests {
                 assert!(!at_tau.is_empty(), "{p:?}: nothing at tau");
                 for x in at_tau {
                     assert!(body_inside(x, &params, 1e-9), "{p:?}: {x:?} at tau");
+                }
+            }
+        }
+    }
+
+    /// The box that bounds a region reaches as far as the drone can fly within the
+    /// horizon, also where its view is shorter (thesis 5-2-1, "Visibility range"), and as
+    /// far as it sees where the view is longer.
+    #[test]
+    fn regions_are_bounded_by_the_reachable_space_or_the_view_whichever_is_larger() {
+        let p = Vec3::new(10.0, 10.0, 5.0);
+        for (r_b, half_width) in [(2.0, 6.0), (6.0, 6.0), (10.0, 10.0)] {
+            let params = RegionParams {
+                r_b,
+                ..RegionParams::default()
+            };
+            assert_eq!(params.q_max * params.tau, 6.0);
+            assert_eq!(params.reach(), half_width);
+            let bounds = region_bounds(&p, &params);
+            for axis in 0..3 {
+                for sign in [1.0, -1.0] {
+                    let mut inside = Vec4::new(p.x, p.y, p.z, 1.0);
+                    inside[axis] += sign * (half_width - 0.01);
+                    let mut outside = inside;
+                    outside[axis] += sign * 0.02;
+                    assert!(bounds.contains(&inside, 1e-12), "r_B {r_b}: {inside:?}");
+                    assert!(!bounds.contains(&outside, 1e-12), "r_B {r_b}: {outside:?}");
                 }
             }
         }

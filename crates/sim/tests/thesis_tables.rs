@@ -124,19 +124,13 @@ fn table_5_3_parameters_static() {
     let runs = run_all(&s);
     assert_eq!(runs.len(), 11, "default and ten changed parameters");
     assert_safe(&runs);
-    for (m, v) in runs.iter().zip(s.variants()) {
-        // The frontal start splits with every parameter set but r_B = 2, where every
-        // member flies direct and their regions, cut by 2 m views, keep a common region
-        // (README, the thesis's evaluation).
-        if s.parameters_label(&v) != Some("r_B = 2") {
-            assert!(m.splits >= 1, "{}", m.label);
-        }
+    // The frontal start splits with every parameter set, and every run reaches the
+    // reference, also r_B = 2: its regions are bounded by the reachable space, not by
+    // the 2 m view in which the whole team had crawled (README, "The region's bounds").
+    for m in &runs {
+        assert!(m.splits >= 1, "{}", m.label);
+        assert!(m.success, "{} does not reach the reference", m.label);
     }
-    // All but one reach the reference: with r_B = 2 the whole team holds its preferred
-    // scale in that small common region and crawls (not in the thesis, which reaches
-    // it with every set).
-    let reached = runs.iter().filter(|r| r.success).count();
-    assert!(reached >= 10, "{reached} of 11 reach the reference");
 }
 
 #[test]
@@ -145,9 +139,11 @@ fn table_5_4_parameters_dynamic() {
     let runs = run_all(&s);
     assert_eq!(runs.len(), 11);
     assert_safe(&runs);
+    // The thesis: "the formations merge back into one team in all simulations".
     for m in &runs {
         assert!(m.splits >= 1 && m.merges >= 1, "{}", m.label);
         assert!(!m.deadlock, "{}", m.label);
+        assert_eq!(m.final_teams, 1, "{}", m.label);
     }
 }
 
