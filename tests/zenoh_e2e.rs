@@ -465,20 +465,22 @@ fn malformed_and_oversized_radio_payloads_are_counted_and_dropped() {
             .unwrap();
         counters.recv_async().await.expect("the emulator answers");
         let oversized = vec![0xAB_u8; protocol::wire::MAX_MESSAGE_BYTES + 1];
+        // Blocking puts: the counts below are the receivers', so every rogue payload must
+        // reach them; with Zenoh's default (drop under congestion) a loaded host once
+        // lost two of the five 256 KiB payloads on the rogue's own queue.
+        let put = |key: String, payload: Vec<u8>| {
+            rogue
+                .put(key, payload)
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+        };
         for i in 0..EACH {
             let garbage = vec![0xFF, 0x00, i as u8, 0x13, 0x37];
             // To the emulator, as agent 0 and agent 1.
-            rogue.put(keys.radio_out(0), garbage.clone()).await.unwrap();
-            rogue
-                .put(keys.radio_out(1), oversized.clone())
-                .await
-                .unwrap();
+            put(keys.radio_out(0), garbage.clone()).await.unwrap();
+            put(keys.radio_out(1), oversized.clone()).await.unwrap();
             // Straight to agent 2, bypassing the emulator.
-            rogue.put(keys.radio_in(2), garbage).await.unwrap();
-            rogue
-                .put(keys.radio_in(3), oversized.clone())
-                .await
-                .unwrap();
+            put(keys.radio_in(2), garbage).await.unwrap();
+            put(keys.radio_in(3), oversized.clone()).await.unwrap();
         }
         rogue.close().await.unwrap();
     });
