@@ -545,6 +545,9 @@ async fn member(endpoint: &str, dir: &Path, who: access::Identity) -> Session {
 /// contact as the embedded one does, and every attack is counted where it was stopped.
 #[test]
 fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
+    // How long the spare floods, and how long the links drain before they close.
+    const FLOOD: Duration = Duration::from_millis(2500);
+    const DRAIN: Duration = Duration::from_millis(500);
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let report = tempdir("closed");
     let creds = tempdir("closed-credentials").join("swarm");
@@ -612,7 +615,7 @@ fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
             seal::boot_from_system_clock(),
             access::load_signing_key(&creds, &Agent(spare)).unwrap(),
         );
-        let flood_until = Instant::now() + Duration::from_millis(2500);
+        let flood_until = Instant::now() + FLOOD;
         let mut next = 0;
         let mut frame = Vec::new();
         let mut tick = tokio::time::interval(Duration::from_millis(10));
@@ -656,7 +659,7 @@ fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
             }
         }
         // Let the links drain before they close (see the recorder above).
-        tokio::time::sleep(Duration::from_millis(500)).await;
+        tokio::time::sleep(DRAIN).await;
         for s in [as0, as3, spare_peer, recorder] {
             s.close().await.unwrap();
         }
@@ -693,7 +696,8 @@ fn a_closed_swarm_under_replays_forgeries_and_a_flood_flies_as_in_peace() {
     // envelope), and those are at most the spare's burst and its rate over the flood
     // and the drain, with 2 s to spare for late deliveries; the rest was refused unread.
     let limit = seal::RateLimit::default();
-    let allowance = limit.burst + limit.rate * (2.5 + 0.5 + 2.0);
+    let late = Duration::from_secs(2);
+    let allowance = limit.burst + limit.rate * (FLOOD + DRAIN + late).as_secs_f64();
     assert!(n(&relay["rate_limited"]) > 0, "{relay}");
     assert!(n(&relay["malformed"]) as f64 <= allowance, "{relay}");
     // The world flew no replayed setpoint.

@@ -8,16 +8,16 @@
 //! say, on either side of a column that neither has to avoid) is geometry, not a
 //! different way: it sets the flag only where the team's common region counts as empty
 //! by the same measure, the split's other purpose (4-3: the formation needs a non-empty
-//! `P^k`). When the members' actions fall into exactly
-//! two classes, the split follows them, so that each new team shares its action (as in
-//! the thesis's runs, 5-1-1); otherwise the graph decides as below.
+//! `P^k`). When the members' actions fall into exactly two classes, the split follows
+//! them, so that each new team shares its action (as in the thesis's runs, 5-1-1);
+//! otherwise the graph decides as below.
 //!
 //! **Bipartition.** If the graph of non-empty intersections is disconnected, a cut of
 //! size zero exists: its components are dealt into two groups, largest first (ties by
 //! lowest id), each into the currently smaller group (ties to the first), which keeps
-//! the groups balanced. Otherwise the spectral bipartition \[53\] of the thesis: the Fiedler vector of
-//! the weighted Laplacian `L = D - A` (entries scaled by the largest, so that the
-//! result does not depend on units), split by sign. Determinism rules: the
+//! the groups balanced. Otherwise the spectral bipartition \[53\] of the thesis: the
+//! Fiedler vector of the weighted Laplacian `L = D - A` (entries scaled by the largest,
+//! so that the result does not depend on units), split by sign. Determinism rules: the
 //! eigenvalues are sorted with a total order, the Fiedler vector's sign is fixed so that
 //! the lowest-id member's entry is positive (or the first non-zero entry when it is
 //! zero), and entries within `1e-12` of zero join the lowest id's group. If the sign
